@@ -1,0 +1,935 @@
+"""Results report for HiER / HiER+ / E2H-ISE runs (paper protocol, rliable statistics).
+
+Usage::
+
+    python benchmarks/report.py RESULTS_DIR [RESULTS_DIR ...] --out benchmarks/results/report \
+        [--metric best|last] [--reps 2000] [--seed 0] [--readme README.md] [--pair "X vs Y" ...]
+
+Every folder below the given directories that holds both ``eval.csv`` and ``args.json`` is one run.
+Runs are grouped by (env_id, configuration label). The label is ``args["config"]`` when present,
+otherwise it is derived from the flags with the paper's naming ("Algorithm [Components]"):
+
+* Baseline: no HiER, no ISE;  HiER: HiER only;  ISE: E2H-ISE only;  HiER+: HiER and E2H-ISE;
+* components: "[HER]", "[PER]", "[HER & PER]" or nothing;
+* non-SAC algorithms are prefixed in upper case, e.g. "TD3 HiER+ [HER]".
+
+Evaluation protocol (paper, Section V-A): the base datapoint of each run is its *best* evaluation
+success rate (``--metric last`` uses the last one instead). For every (env, config) and for every
+config across envs, IQM, mean, median and optimality gap (target 1.0) are reported with 95%
+percentile stratified-bootstrap confidence intervals computed by rliable (no task bootstrapping,
+the rliable default that the paper used). Probability of improvement is computed on the envs two
+configs share; performance profiles are run-score distributions over all runs and envs.
+
+Outputs (in ``--out``): ``report.md``, ``summary.json``, ``curves_<env>.png`` (learning curves),
+``aggregate_intervals.png``, ``performance_profile.png`` and, when there are pairs,
+``probability_of_improvement.png``. ``--readme`` replaces the text between
+``<!-- results:start -->`` and ``<!-- results:end -->`` in that file with the tables.
+
+Notes on the statistics:
+
+* Per env, "median" is the median over runs (as in the paper's per-task tables). rliable's
+  ``aggregate_median`` is the median of per-task *means*, which for a single task equals the mean;
+  it is used for the across-env aggregate only.
+* rliable's stratified bootstrap draws its indices from NumPy's *global* RNG (``np.random.choice``)
+  whatever ``random_state`` is passed, so every rliable call here runs under ``np.random.seed``
+  (the global state is restored afterwards).
+* rliable needs a (runs x tasks) matrix. When a config has a different number of runs on different
+  envs, the across-env statistics use the first ``min`` runs (sorted by seed) of each env; the
+  number used is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import dataclasses
+import json
+import math
+import os
+import re
+import sys
+import warnings
+from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+START_MARKER = "<!-- results:start -->"
+END_MARKER = "<!-- results:end -->"
+
+ALGORITHM_NAMES = ("Baseline", "HiER", "ISE", "HiER+")
+ALGO_ORDER = {"sac": 0, "td3": 1, "ddpg": 2}
+PAIR_SEPARATOR = " vs "
+_POI_SEP = "\x1f"  # internal separator for rliable's probability-of-improvement plot (not in labels)
+
+
+class ReportError(Exception):
+    """A problem with the inputs that should end the CLI with a clear message."""
+
+
+# ----------------------------------------------------------------------------- runs
+
+
+@dataclasses.dataclass
+class Run:
+    path: str
+    args: Dict[str, Any]
+    env_id: str
+    label: str
+    algo: str
+    seed: Optional[int]
+    steps: np.ndarray
+    success: np.ndarray
+    returns: np.ndarray
+    lengths: np.ndarray
+    finished: bool
+
+    @property
+    def n_evals(self) -> int:
+        return int(self.steps.size)
+
+    @property
+    def last_step(self) -> int:
+        return int(self.steps[-1])
+
+    @property
+    def best_success(self) -> float:
+        return float(np.max(self.success))
+
+    @property
+    def last_success(self) -> float:
+        return float(self.success[-1])
+
+    @property
+    def last_return(self) -> float:
+        return float(self.returns[-1])
+
+    def score(self, metric: str) -> float:
+        if metric == "best":
+            return self.best_success
+        if metric == "last":
+            return self.last_success
+        raise ValueError(f"unknown metric {metric!r} (expected 'best' or 'last')")
+
+
+def _truthy(value: Any) -> bool:
+    if isinstance(value, str):
+        return value.strip().lower() in ("1", "true", "yes", "on", "y", "t")
+    return bool(value)
+
+
+def ise_enabled(value: Any) -> bool:
+    if value is None or value is False:
+        return False
+    if isinstance(value, str):
+        return value.strip().lower() not in ("", "none", "false", "off", "no", "0")
+    return bool(value)
+
+
+def algorithm_name(args: Dict[str, Any]) -> str:
+    """Paper's algorithm name from the flags: Baseline, HiER, ISE or HiER+."""
+    hier = _truthy(args.get("hier", False))
+    ise = ise_enabled(args.get("ise", "none"))
+    return {(False, False): "Baseline", (True, False): "HiER", (False, True): "ISE", (True, True): "HiER+"}[
+        (hier, ise)
+    ]
+
+
+def components(args: Dict[str, Any]) -> List[str]:
+    return [name for name, key in (("HER", "her"), ("PER", "per")) if _truthy(args.get(key, False))]
+
+
+def derive_label(args: Dict[str, Any]) -> str:
+    """Paper-style label from the run flags, e.g. "HiER+ [HER & PER]" or "TD3 Baseline"."""
+    label = algorithm_name(args)
+    comps = components(args)
+    if comps:
+        label += " [" + " & ".join(comps) + "]"
+    algo = str(args.get("algo", "sac") or "sac").lower()
+    if algo != "sac":
+        label = f"{algo.upper()} {label}"
+    return label
+
+
+def config_label(args: Dict[str, Any]) -> str:
+    cfg = args.get("config")
+    if isinstance(cfg, str) and cfg.strip():
+        return cfg.strip()
+    return derive_label(args)
+
+
+def _float(value: Any) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def read_eval_csv(path: str) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rows of eval.csv sorted by global_step; rows that are incomplete (e.g. being written) are skipped."""
+    rows = []
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        if reader.fieldnames is None or not {"global_step", "success_rate"} <= set(reader.fieldnames):
+            raise ReportError(f"{path}: expected a header with global_step,success_rate,mean_return,mean_length")
+        for row in reader:
+            step = _float(row.get("global_step"))
+            succ = _float(row.get("success_rate"))
+            if not (math.isfinite(step) and math.isfinite(succ)):
+                continue
+            rows.append((step, succ, _float(row.get("mean_return")), _float(row.get("mean_length"))))
+    rows.sort(key=lambda r: r[0])
+    arr = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+    return arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3]
+
+
+def find_run_dirs(roots: Sequence[str]) -> List[str]:
+    found = []
+    for root in roots:
+        if not os.path.isdir(root):
+            raise ReportError(f"results directory does not exist: {root}")
+        for dirpath, dirnames, filenames in os.walk(root):
+            dirnames.sort()
+            if "eval.csv" in filenames and "args.json" in filenames:
+                found.append(os.path.normpath(dirpath))
+    # the same folder may be reachable from two roots
+    return sorted(set(found))
+
+
+def load_run(run_dir: str) -> Optional[Run]:
+    with open(os.path.join(run_dir, "args.json"), encoding="utf-8") as f:
+        args = json.load(f)
+    if not isinstance(args, dict):
+        raise ReportError(f"{run_dir}/args.json is not a JSON object")
+    steps, success, returns, lengths = read_eval_csv(os.path.join(run_dir, "eval.csv"))
+    if steps.size == 0:
+        return None
+    seed = args.get("seed")
+    try:
+        seed = int(seed) if seed is not None else None
+    except (TypeError, ValueError):
+        seed = None
+    return Run(
+        path=run_dir,
+        args=args,
+        env_id=str(args.get("env_id", "unknown-env")),
+        label=config_label(args),
+        algo=str(args.get("algo", "sac") or "sac").lower(),
+        seed=seed,
+        steps=steps,
+        success=success,
+        returns=returns,
+        lengths=lengths,
+        finished=os.path.isfile(os.path.join(run_dir, "summary.json")),
+    )
+
+
+def load_runs(roots: Sequence[str]) -> Tuple[List[Run], List[str]]:
+    """All runs below ``roots`` plus notes about folders that were skipped."""
+    notes = []
+    runs = []
+    for run_dir in find_run_dirs(roots):
+        try:
+            run = load_run(run_dir)
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            notes.append(f"skipped `{run_dir}`: unreadable ({exc})")
+            continue
+        if run is None:
+            notes.append(f"skipped `{run_dir}`: eval.csv has no evaluation rows yet")
+            continue
+        runs.append(run)
+    return runs, notes
+
+
+def _run_sort_key(run: Run):
+    return (run.seed if run.seed is not None else math.inf, run.path)
+
+
+def config_sort_key(label: str, args: Dict[str, Any]):
+    """Paper table order: algo, then Baseline/HiER/ISE/HiER+, then none/HER/PER/HER & PER."""
+    algo = str(args.get("algo", "sac") or "sac").lower()
+    comps = tuple(components(args))
+    comp_order = {(): 0, ("HER",): 1, ("PER",): 2, ("HER", "PER"): 3}.get(comps, 4)
+    return (ALGO_ORDER.get(algo, 9), algo, ALGORITHM_NAMES.index(algorithm_name(args)), comp_order, label)
+
+
+# ----------------------------------------------------------------------------- statistics
+
+
+@contextlib.contextmanager
+def seeded_global_rng(seed: int):
+    """rliable's bootstraps use np.random's global state: seed it, restore it afterwards."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            yield
+    finally:
+        np.random.set_state(state)
+
+
+def _rliable():
+    from rliable import library, metrics  # noqa: WPS433 (imported lazily: heavy, optional)
+
+    return library, metrics
+
+
+def _median_of_runs(scores: np.ndarray) -> float:
+    return float(np.median(scores))
+
+
+METRIC_KEYS = ("iqm", "mean", "median", "og")
+
+
+def per_env_metric_fn(scores: np.ndarray) -> np.ndarray:
+    """scores: (runs x 1). IQM, mean, median over runs, optimality gap (gamma=1)."""
+    _, metrics = _rliable()
+    return np.array(
+        [
+            metrics.aggregate_iqm(scores),
+            metrics.aggregate_mean(scores),
+            _median_of_runs(scores),
+            metrics.aggregate_optimality_gap(scores, 1.0),
+        ]
+    )
+
+
+def aggregate_metric_fn(scores: np.ndarray) -> np.ndarray:
+    """scores: (runs x tasks). rliable's IQM, mean, median (of task means), optimality gap."""
+    _, metrics = _rliable()
+    return np.array(
+        [
+            metrics.aggregate_iqm(scores),
+            metrics.aggregate_mean(scores),
+            metrics.aggregate_median(scores),
+            metrics.aggregate_optimality_gap(scores, 1.0),
+        ]
+    )
+
+
+def interval_estimates(
+    score_dict: Dict[str, np.ndarray], func: Callable[[np.ndarray], np.ndarray], reps: int, seed: int
+) -> Tuple[Dict[str, np.ndarray], Dict[str, np.ndarray]]:
+    """rliable stratified bootstrap, one seeded call per key (so results do not depend on order)."""
+    library, _ = _rliable()
+    points, cis = {}, {}
+    for key, scores in score_dict.items():
+        with seeded_global_rng(seed):
+            p, c = library.get_interval_estimates(
+                {key: np.asarray(scores, dtype=np.float64)},
+                func,
+                reps=reps,
+                confidence_interval_size=0.95,
+                method="percentile",
+            )
+        points[key] = np.asarray(p[key], dtype=np.float64)
+        cis[key] = np.asarray(c[key], dtype=np.float64)
+    return points, cis
+
+
+def _est(point: float, lo: float, hi: float) -> Dict[str, Any]:
+    return {"point": float(point), "ci": [float(lo), float(hi)]}
+
+
+def _metrics_dict(point: np.ndarray, ci: np.ndarray) -> Dict[str, Any]:
+    return {k: _est(point[i], ci[0, i], ci[1, i]) for i, k in enumerate(METRIC_KEYS)}
+
+
+def _score_matrix(runs_by_env: Dict[str, List[Run]], envs: Sequence[str], metric: str) -> Tuple[np.ndarray, int]:
+    """(runs x tasks) matrix over ``envs``, truncated to the smallest run count (runs sorted by seed)."""
+    n = min(len(runs_by_env[e]) for e in envs)
+    cols = [[r.score(metric) for r in sorted(runs_by_env[e], key=_run_sort_key)[:n]] for e in envs]
+    return np.asarray(cols, dtype=np.float64).T.reshape(n, len(envs)), n
+
+
+def default_pairs(config_args: Dict[str, Dict[str, Any]]) -> List[Tuple[str, str]]:
+    """Every non-baseline config vs each Baseline config with the same algo and components."""
+    pairs = []
+    for label, args in config_args.items():
+        if algorithm_name(args) == "Baseline":
+            continue
+        fam = (str(args.get("algo", "sac") or "sac").lower(), tuple(components(args)))
+        for other, oargs in config_args.items():
+            ofam = (str(oargs.get("algo", "sac") or "sac").lower(), tuple(components(oargs)))
+            if algorithm_name(oargs) == "Baseline" and ofam == fam:
+                pairs.append((label, other))
+    return pairs
+
+
+def parse_pair(text: str) -> Tuple[str, str]:
+    parts = text.split(PAIR_SEPARATOR)
+    if len(parts) != 2 or not parts[0].strip() or not parts[1].strip():
+        raise ReportError(f"--pair expects 'X{PAIR_SEPARATOR}Y', got {text!r}")
+    return parts[0].strip(), parts[1].strip()
+
+
+def learning_curve(runs: Sequence[Run], grid: np.ndarray, reps: int, seed: int):
+    """Mean success on ``grid`` with 95% percentile bootstrap CIs over runs.
+
+    Each run is linearly interpolated between its own evaluation steps and is only used inside
+    [its first step, its last step] (no extrapolation), so unfinished runs shorten nothing but
+    stop contributing after their last evaluation.
+    """
+    mat = np.full((len(runs), grid.size), np.nan)
+    for i, r in enumerate(runs):
+        inside = (grid >= r.steps[0]) & (grid <= r.steps[-1])
+        mat[i, inside] = np.interp(grid[inside], r.steps, r.success)
+    avail = ~np.isnan(mat)
+    count = avail.sum(axis=0)
+    mean = np.full(grid.size, np.nan)
+    lo = np.full(grid.size, np.nan)
+    hi = np.full(grid.size, np.nan)
+    rng = np.random.default_rng(seed)
+    # columns with the same set of available runs are bootstrapped together (exact per-column resampling)
+    patterns: Dict[bytes, List[int]] = {}
+    for j in range(grid.size):
+        if count[j]:
+            patterns.setdefault(avail[:, j].tobytes(), []).append(j)
+    for cols_list in patterns.values():
+        cols = np.asarray(cols_list)
+        rows = np.flatnonzero(avail[:, cols[0]])
+        sub = mat[np.ix_(rows, cols)]
+        mean[cols] = sub.mean(axis=0)
+        idx = rng.integers(0, rows.size, size=(reps, rows.size))
+        boot = sub[idx].mean(axis=1)  # (reps, cols)
+        lo[cols], hi[cols] = np.percentile(boot, [2.5, 97.5], axis=0)
+    return mean, lo, hi, count
+
+
+def curve_grid(runs: Sequence[Run], max_points: int = 200) -> np.ndarray:
+    steps = np.unique(np.concatenate([r.steps for r in runs]))
+    if steps.size > max_points:
+        steps = np.linspace(steps[0], steps[-1], max_points)
+    return steps
+
+
+# ----------------------------------------------------------------------------- report building
+
+
+def build_summary(
+    runs: Sequence[Run],
+    metric: str = "best",
+    reps: int = 2000,
+    seed: int = 0,
+    pairs: Optional[Sequence[Tuple[str, str]]] = None,
+    notes: Optional[List[str]] = None,
+) -> Dict[str, Any]:
+    if metric not in ("best", "last"):
+        raise ReportError(f"--metric must be 'best' or 'last', got {metric!r}")
+    if reps < 1:
+        raise ReportError("--reps must be positive")
+    if not runs:
+        raise ReportError("no runs to report")
+    notes = list(notes or [])
+
+    groups: Dict[str, Dict[str, List[Run]]] = {}
+    config_args: Dict[str, Dict[str, Any]] = {}
+    for r in runs:
+        groups.setdefault(r.env_id, {}).setdefault(r.label, []).append(r)
+        config_args.setdefault(r.label, r.args)
+    configs = sorted(config_args, key=lambda lbl: config_sort_key(lbl, config_args[lbl]))
+    envs = sorted(groups)
+
+    env_out: Dict[str, Any] = {}
+    for env in envs:
+        env_out[env] = {}
+        scores = {}
+        for label in configs:
+            if label not in groups[env]:
+                continue
+            group = sorted(groups[env][label], key=_run_sort_key)
+            groups[env][label] = group
+            scores[label] = np.array([[r.score(metric)] for r in group])
+        points, cis = interval_estimates(scores, per_env_metric_fn, reps, seed)
+        for label in scores:
+            group = groups[env][label]
+            max_evals = max(r.n_evals for r in group)
+            budget = max(r.last_step for r in group)
+            seeds = [r.seed for r in group]
+            dup = sorted({s for s in seeds if s is not None and seeds.count(s) > 1})
+            if dup:
+                notes.append(f"{env} / {label}: duplicate seeds {dup}")
+            x = scores[label][:, 0]
+            entry = {
+                "n_runs": len(group),
+                "seeds": seeds,
+                "budget": int(budget),
+                "max_evals": int(max_evals),
+                "n_unfinished": sum(not r.finished for r in group),
+                "n_short": sum(r.n_evals < max_evals for r in group),
+                **_metrics_dict(points[label], cis[label]),
+                "max": float(np.max(x)),
+                "std": float(np.std(x)),
+                "mean_best_success": float(np.mean([r.best_success for r in group])),
+                "mean_last_success": float(np.mean([r.last_success for r in group])),
+                "mean_last_return": float(np.nanmean([r.last_return for r in group]))
+                if any(math.isfinite(r.last_return) for r in group)
+                else math.nan,
+                "runs": [
+                    {
+                        "path": r.path,
+                        "seed": r.seed,
+                        "n_evals": r.n_evals,
+                        "last_step": r.last_step,
+                        "finished": r.finished,
+                        "short": r.n_evals < max_evals,
+                        "best_success": r.best_success,
+                        "last_success": r.last_success,
+                        "last_return": r.last_return,
+                    }
+                    for r in group
+                ],
+            }
+            env_out[env][label] = entry
+            for r in group:
+                if not r.finished or r.n_evals < max_evals:
+                    why = []
+                    if not r.finished:
+                        why.append("no summary.json")
+                    if r.n_evals < max_evals:
+                        why.append(f"{r.n_evals}/{max_evals} evaluations")
+                    notes.append(f"{env} / {label} seed {r.seed}: unfinished ({', '.join(why)}) - `{r.path}`")
+
+    # across envs, per config
+    agg_scores, agg_meta = {}, {}
+    for label in configs:
+        cenvs = [e for e in envs if label in groups[e]]
+        mat, n = _score_matrix({e: groups[e][label] for e in cenvs}, cenvs, metric)
+        agg_scores[label] = mat
+        agg_meta[label] = {"envs": cenvs, "n_envs": len(cenvs), "runs_per_env": n}
+        if any(len(groups[e][label]) != n for e in cenvs):
+            notes.append(
+                f"aggregate / {label}: unequal run counts across envs, the first {n} runs (by seed) of each env are used"
+            )
+    apoints, acis = interval_estimates(agg_scores, aggregate_metric_fn, reps, seed)
+    env_sets = {tuple(m["envs"]) for m in agg_meta.values()}
+    if len(env_sets) > 1:
+        notes.append("aggregate: configs were not run on the same set of envs; compare aggregates with care")
+    aggregate = {
+        label: {
+            **agg_meta[label],
+            **_metrics_dict(apoints[label], acis[label]),
+            "mean_last_success": float(
+                np.mean([r.last_success for e in agg_meta[label]["envs"] for r in groups[e][label]])
+            ),
+        }
+        for label in configs
+    }
+
+    # probability of improvement
+    if pairs is None:
+        pairs = default_pairs({c: config_args[c] for c in configs})
+    library, metrics = _rliable()
+    poi = []
+    for x_label, y_label in pairs:
+        missing = [lbl for lbl in (x_label, y_label) if lbl not in config_args]
+        if missing:
+            notes.append(f"P(improvement) {x_label} vs {y_label}: no runs for {', '.join(missing)}")
+            continue
+        common = [e for e in envs if x_label in groups[e] and y_label in groups[e]]
+        if not common:
+            notes.append(f"P(improvement) {x_label} vs {y_label}: no env in common, skipped")
+            continue
+        mx, nx = _score_matrix({e: groups[e][x_label] for e in common}, common, metric)
+        my, ny = _score_matrix({e: groups[e][y_label] for e in common}, common, metric)
+        with seeded_global_rng(seed):
+            p, c = library.get_interval_estimates(
+                {"pair": [mx, my]}, metrics.probability_of_improvement, reps=reps, method="percentile"
+            )
+        ci = np.asarray(c["pair"], dtype=np.float64).reshape(2)
+        poi.append(
+            {"x": x_label, "y": y_label, "envs": common, "runs_x": nx, "runs_y": ny, **_est(p["pair"], ci[0], ci[1])}
+        )
+
+    # performance profile (run-score distribution over all runs and envs)
+    tau = np.linspace(0.0, 1.0, 101)
+    with seeded_global_rng(seed):
+        prof, prof_ci = library.create_performance_profile(agg_scores, tau, reps=reps)
+    profile = {
+        "tau": tau.tolist(),
+        "profiles": {
+            label: {
+                "point": np.asarray(prof[label]).tolist(),
+                "ci_low": np.asarray(prof_ci[label][0]).tolist(),
+                "ci_high": np.asarray(prof_ci[label][1]).tolist(),
+            }
+            for label in configs
+        },
+    }
+
+    return {
+        "protocol": {
+            "metric": metric,
+            "score": "best evaluation success rate of each run" if metric == "best" else "last evaluation success rate of each run",
+            "reps": reps,
+            "seed": seed,
+            "confidence": 0.95,
+            "ci_method": "rliable stratified bootstrap, percentile, no task bootstrap",
+            "og_target": 1.0,
+            "std": "population std (ddof=0) over runs",
+        },
+        "n_runs": len(runs),
+        "envs_order": envs,
+        "configs_order": configs,
+        "envs": env_out,
+        "aggregate": aggregate,
+        "probability_of_improvement": poi,
+        "performance_profile": profile,
+        "notes": notes,
+        "images": {},
+    }
+
+
+# ----------------------------------------------------------------------------- plots
+
+
+def _safe_name(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "env"
+
+
+def _colors(configs: Sequence[str]) -> Dict[str, Any]:
+    import seaborn as sns
+
+    palette = sns.color_palette("colorblind" if len(configs) <= 10 else "tab20", n_colors=max(len(configs), 1))
+    return dict(zip(configs, palette))
+
+
+def make_plots(summary: Dict[str, Any], runs: Sequence[Run], out_dir: str, reps: int, seed: int) -> Dict[str, Any]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rliable import plot_utils
+
+    configs = summary["configs_order"]
+    colors = _colors(configs)
+    images: Dict[str, Any] = {"curves": {}}
+    by_env: Dict[str, Dict[str, List[Run]]] = {}
+    for r in runs:
+        by_env.setdefault(r.env_id, {}).setdefault(r.label, []).append(r)
+
+    for env in summary["envs_order"]:
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for label in configs:
+            group = sorted(by_env[env].get(label, []), key=_run_sort_key)
+            if not group:
+                continue
+            grid = curve_grid(group)
+            mean, lo, hi, _ = learning_curve(group, grid, reps, seed)
+            ax.plot(grid, mean, color=colors[label], label=f"{label} (n={len(group)})", linewidth=1.8)
+            ax.fill_between(grid, lo, hi, color=colors[label], alpha=0.2, linewidth=0)
+        ax.set_title(f"{env}: evaluation success rate (mean, 95% bootstrap CI)")
+        ax.set_xlabel("global step")
+        ax.set_ylabel("success rate")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        if len(configs) > 6:
+            ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.02, 1.0))
+        else:
+            ax.legend(fontsize="small", loc="best")
+        name = f"curves_{_safe_name(env)}.png"
+        fig.savefig(os.path.join(out_dir, name), dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        images["curves"][env] = name
+
+    points = {c: np.array([summary["aggregate"][c][k]["point"] for k in METRIC_KEYS]) for c in configs}
+    cis = {
+        c: np.array([[summary["aggregate"][c][k]["ci"][i] for k in METRIC_KEYS] for i in (0, 1)]) for c in configs
+    }
+    fig, _ = plot_utils.plot_interval_estimates(
+        points,
+        cis,
+        metric_names=["IQM", "Mean", "Median", "Optimality Gap"],
+        algorithms=configs,
+        colors=colors,
+        xlabel=f"success rate ({summary['protocol']['metric']} of each run)",
+        row_height=0.55,
+        # figure coordinates: about 0.8 inch below the bottom of the axes, whatever the figure height
+        xlabel_y_coordinate=matplotlib.rcParams["figure.subplot.bottom"] - 0.8 / (0.55 * len(configs)),
+    )
+    fig.savefig(os.path.join(out_dir, "aggregate_intervals.png"), dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    images["aggregate"] = "aggregate_intervals.png"
+
+    prof = summary["performance_profile"]
+    tau = np.asarray(prof["tau"])
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    plot_utils.plot_performance_profiles(
+        {c: np.asarray(prof["profiles"][c]["point"]) for c in configs},
+        tau,
+        performance_profile_cis={
+            c: (np.asarray(prof["profiles"][c]["ci_low"]), np.asarray(prof["profiles"][c]["ci_high"])) for c in configs
+        },
+        colors=colors,
+        xlabel=r"success rate ($\tau$)",
+        ylabel=r"fraction of runs with score $> \tau$",
+        ax=ax,
+    )
+    if len(configs) > 6:
+        ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    else:
+        ax.legend(fontsize="small", loc="best")
+    fig.savefig(os.path.join(out_dir, "performance_profile.png"), dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    images["profile"] = "performance_profile.png"
+
+    if summary["probability_of_improvement"]:
+        poi = summary["probability_of_improvement"]
+        est = {f"{p['x']}{_POI_SEP}{p['y']}": p["point"] for p in poi}
+        ci = {f"{p['x']}{_POI_SEP}{p['y']}": np.asarray(p["ci"]) for p in poi}
+        fig, ax = plt.subplots(figsize=(5, 0.6 * len(poi) + 1.2))
+        plot_utils.plot_probability_of_improvement(
+            est, ci, pair_separator=_POI_SEP, ax=ax, xticks=[0.0, 0.25, 0.5, 0.75, 1.0]
+        )
+        fig.savefig(os.path.join(out_dir, "probability_of_improvement.png"), dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        images["poi"] = "probability_of_improvement.png"
+    return images
+
+
+# ----------------------------------------------------------------------------- markdown
+
+
+def _cell(text: str) -> str:
+    return str(text).replace("|", "\\|")
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _fmt_est(e: Dict[str, Any], digits: int = 3) -> str:
+    return f"{_fmt(e['point'], digits)} [{_fmt(e['ci'][0], digits)}, {_fmt(e['ci'][1], digits)}]"
+
+
+def _table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> List[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
+    lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
+    return lines
+
+
+def render_markdown(summary: Dict[str, Any], image_prefix: str = "", level: int = 2) -> str:
+    """Markdown tables (+ image links, each prefixed by ``image_prefix``)."""
+    h = "#" * level
+    proto = summary["protocol"]
+    what = "best" if proto["metric"] == "best" else "last"
+    out: List[str] = []
+    out.append(
+        f"Score of a run: its **{what}** evaluation success rate"
+        + (" (paper protocol)." if what == "best" else ".")
+        + f" Point estimates with 95% stratified-bootstrap CIs (rliable, {proto['reps']} reps, seed {proto['seed']})."
+        " OG = optimality gap to a success rate of 1.0 (lower is better). Last success / last return: mean over runs"
+        " of the final evaluation. Std is over runs (ddof=0). Runs marked unfinished have no summary.json or fewer"
+        " evaluations than the longest run of their group."
+    )
+    out.append("")
+    header = [
+        "Config",
+        "Seeds",
+        "Budget",
+        f"IQM ({what})",
+        f"Mean ({what})",
+        f"Median ({what})",
+        f"OG ({what})",
+        "Max",
+        "Std",
+        "Last success",
+        "Last return",
+    ]
+    for env in summary["envs_order"]:
+        out.append(f"{h} {env}")
+        out.append("")
+        rows = []
+        for label in summary["configs_order"]:
+            e = summary["envs"][env].get(label)
+            if e is None:
+                continue
+            seeds = str(e["n_runs"])
+            flags = []
+            if e["n_unfinished"]:
+                flags.append(f"{e['n_unfinished']} unfinished")
+            if e["n_short"]:
+                flags.append(f"{e['n_short']} short")
+            if flags:
+                seeds += " (" + ", ".join(flags) + ")"
+            rows.append(
+                [
+                    label,
+                    seeds,
+                    f"{e['budget']:,}",
+                    _fmt_est(e["iqm"]),
+                    _fmt_est(e["mean"]),
+                    _fmt_est(e["median"]),
+                    _fmt_est(e["og"]),
+                    _fmt(e["max"]),
+                    _fmt(e["std"]),
+                    _fmt(e["mean_last_success"]),
+                    _fmt(e["mean_last_return"], 2),
+                ]
+            )
+        out += _table(header, rows)
+        curve = summary["images"].get("curves", {}).get(env)
+        if curve:
+            out += ["", f"![{env} learning curves]({image_prefix}{curve})"]
+        out.append("")
+
+    out.append(f"{h} Aggregate across envs")
+    out.append("")
+    out.append(
+        "rliable aggregates over all runs and envs of a config (median = median of per-env means);"
+        " runs/env is the number of runs per env used (the smallest count of that config)."
+    )
+    out.append("")
+    rows = []
+    for label in summary["configs_order"]:
+        a = summary["aggregate"][label]
+        rows.append(
+            [
+                label,
+                str(a["n_envs"]),
+                str(a["runs_per_env"]),
+                _fmt_est(a["iqm"]),
+                _fmt_est(a["mean"]),
+                _fmt_est(a["median"]),
+                _fmt_est(a["og"]),
+                _fmt(a["mean_last_success"]),
+            ]
+        )
+    out += _table(
+        ["Config", "Envs", "Runs/env", f"IQM ({what})", f"Mean ({what})", f"Median ({what})", f"OG ({what})", "Last success"],
+        rows,
+    )
+    for key, alt in (("aggregate", "aggregate metrics"), ("profile", "performance profile")):
+        if summary["images"].get(key):
+            out += ["", f"![{alt}]({image_prefix}{summary['images'][key]})"]
+    out.append("")
+
+    out.append(f"{h} Probability of improvement")
+    out.append("")
+    if summary["probability_of_improvement"]:
+        rows = [
+            [p["x"], p["y"], str(len(p["envs"])), f"{p['runs_x']} / {p['runs_y']}", _fmt_est(p)]
+            for p in summary["probability_of_improvement"]
+        ]
+        out += _table(["X", "Y", "Envs", "Runs/env X / Y", "P(X > Y) [95% CI]"], rows)
+        if summary["images"].get("poi"):
+            out += ["", f"![probability of improvement]({image_prefix}{summary['images']['poi']})"]
+    else:
+        out.append("No pairs to compare (no Baseline with the same components, or no common env).")
+    out.append("")
+
+    if summary["notes"]:
+        out.append(f"{h} Notes")
+        out.append("")
+        out += [f"- {n}" for n in summary["notes"]]
+        out.append("")
+    return "\n".join(out).rstrip("\n") + "\n"
+
+
+def replace_between_markers(text: str, block: str, start: str = START_MARKER, end: str = END_MARKER) -> str:
+    """Replace what lies between the markers (kept) with ``block``; everything else is untouched."""
+    n_start, n_end = text.count(start), text.count(end)
+    if n_start != 1 or n_end != 1:
+        raise ReportError(
+            f"README must contain exactly one '{start}' and one '{end}' marker (found {n_start} and {n_end})"
+        )
+    i = text.index(start) + len(start)
+    j = text.index(end)
+    if j < i:
+        raise ReportError(f"'{end}' comes before '{start}' in the README")
+    nl = "\r\n" if "\r\n" in text else "\n"
+    body = block.replace("\r\n", "\n").strip("\n").replace("\n", nl)
+    return text[:i] + nl + body + nl + text[j:]
+
+
+def update_readme(readme_path: str, block: str) -> None:
+    with open(readme_path, encoding="utf-8", newline="") as f:
+        text = f.read()
+    new = replace_between_markers(text, block)
+    with open(readme_path, "w", encoding="utf-8", newline="") as f:
+        f.write(new)
+
+
+def _check_readme(readme_path: str) -> None:
+    if not os.path.isfile(readme_path):
+        raise ReportError(f"README not found: {readme_path}")
+    with open(readme_path, encoding="utf-8", newline="") as f:
+        replace_between_markers(f.read(), "")
+
+
+def _json_clean(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_clean(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("results_dirs", nargs="+", metavar="RESULTS_DIR", help="folders searched recursively for runs")
+    p.add_argument("--out", default="benchmarks/results/report", help="output folder (default: %(default)s)")
+    p.add_argument("--metric", choices=("best", "last"), default="best", help="score of a run (default: %(default)s, paper protocol)")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default: %(default)s)")
+    p.add_argument("--readme", default=None, help="README whose results markers are replaced with the tables")
+    p.add_argument(
+        "--pair",
+        action="append",
+        default=None,
+        metavar=f"'X{PAIR_SEPARATOR}Y'",
+        help="probability-of-improvement pair (repeatable); default: every config vs its Baseline with the same components",
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG files")
+    return p.parse_args(argv)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    a = parse_args(argv)
+    try:
+        if a.readme:
+            _check_readme(a.readme)  # fail before any work if the markers are missing
+        pairs = [parse_pair(s) for s in a.pair] if a.pair else None
+        runs, notes = load_runs(a.results_dirs)
+        if not runs:
+            raise ReportError(
+                "no runs found: no folder with eval.csv (with evaluation rows) and args.json under "
+                + ", ".join(a.results_dirs)
+            )
+        summary = build_summary(runs, metric=a.metric, reps=a.reps, seed=a.seed, pairs=pairs, notes=notes)
+        os.makedirs(a.out, exist_ok=True)
+        if not a.no_plots:
+            summary["images"] = make_plots(summary, runs, a.out, a.reps, a.seed)
+        with open(os.path.join(a.out, "summary.json"), "w", encoding="utf-8") as f:
+            json.dump(_json_clean(summary), f, indent=2)
+            f.write("\n")
+        md = "# HiER results report\n\n" + render_markdown(summary, image_prefix="", level=2)
+        with open(os.path.join(a.out, "report.md"), "w", encoding="utf-8") as f:
+            f.write(md)
+        if a.readme:
+            rel = os.path.relpath(os.path.abspath(a.out), os.path.dirname(os.path.abspath(a.readme)))
+            prefix = "" if rel == "." else rel.replace(os.sep, "/") + "/"
+            update_readme(a.readme, render_markdown(summary, image_prefix=prefix, level=3))
+    except ReportError as exc:
+        print(f"report.py: error: {exc}", file=sys.stderr)
+        return 2
+    print(
+        f"report: {summary['n_runs']} runs, {len(summary['envs_order'])} envs, {len(summary['configs_order'])} configs"
+        f" -> {os.path.join(a.out, 'report.md')}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

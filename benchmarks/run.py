@@ -1,0 +1,567 @@
+"""Run the paper's experiment grids: (script x env x config x seed), resumable, N runs at a time.
+
+    python benchmarks/run.py --preset table3 --workers 2 --results runs/paper
+    python benchmarks/run.py --scripts sac_hier.py --env-ids PandaSlide-v3 \\
+        --configs "Baseline [HER]" "HiER+ [HER]" --seeds 1 2 3 --results runs/slide
+    python benchmarks/run.py --preset smoke --results runs/smoke --extra "--learning-starts 500"
+    python benchmarks/run.py --preset table4 --results /shared/hier --print-commands > cmds.txt   # SLURM / parallel
+    python benchmarks/run.py --list-presets
+
+Config labels
+-------------
+A label is the paper's name of a configuration, ``ALGORITHM [COMPONENTS] [OPTIONS]``:
+
+* ALGORITHM: ``Baseline``, ``HiER`` (``--hier``), ``ISE`` (``--ise self-paced``), ``HiER+`` (both).
+* COMPONENTS: an optional bracket with ``HER`` and/or ``PER`` joined by ``&`` (``[HER & PER]``).
+  HER is *off* unless named: ``Baseline`` = ``--no-her --no-per --no-hier --ise none``, ``HiER+ [HER]`` =
+  ``--her --no-per --hier --ise self-paced`` (the paper's names; the scripts' own ``--her`` default is on).
+* OPTIONS (ablations): brackets of ``key=value`` items, comma-separated or in separate brackets:
+    ``lambda=fix|predefined|ama`` (``fix -30`` also sets Z_lambda) -> ``--hier-lambda-mode`` [``--hier-lambda-fix``]
+    ``xi=fix|prioritized`` (``fix 0.25`` also sets Z_xi)        -> ``--hier-xi-mode`` [``--hier-xi``]
+    ``ise=predefined|self-paced|control|control-adaptive``        -> ``--ise``
+    ``<script-flag>=<value>`` any other kebab-case flag of the scripts, passed as ``--<flag> <value>``
+                              (``true``/``false`` give ``--<flag>``/``--no-<flag>``), e.g. ``hier-ama-m=0``.
+  ``lambda``/``xi`` need HiER or HiER+, ``ise`` needs ISE or HiER+. Examples: ``HiER [lambda=ama, hier-ama-m=0]``,
+  ``HiER+ [HER] [xi=fix 0.25]``, ``ISE [HER] [ise=control]``.
+
+Labels are parsed case-insensitively and canonicalised: components in the order HER, PER; options in the
+order lambda, xi, ise, then the others sorted; options equal to the paper defaults the scripts already use are
+dropped (``lambda=predefined``, ``lambda=fix -20`` -> ``lambda=fix``, ``ise=self-paced``, ``xi=fix 0.5``
+without PER, ``xi=prioritized`` with PER). So ``HiER+ [HER] [xi=fix 0.5]`` *is* ``HiER+ [HER]``: the same
+run folder, shared by every preset that contains it. The canonical label is what ``config.json`` records.
+
+Runs
+----
+Each run is ``<results>/<script stem>__<env id>__<config slug>__s<seed>/`` (e.g.
+``sac_hier__PandaSlide-v3__hierplus_her__s1``; the slug is the canonical label in lower case: ``+`` -> ``plus``,
+parts joined by ``_``). The name does not encode the budget or ``--extra``: use one ``--results`` folder per
+budget (a warning is printed when an existing run folder was made with a different command). The runner passes
+``--env-id --seed --total-timesteps --eval-freq --eval-episodes <config flags> [--checkpoint-freq]
+--runs-dir <results> --run-name <name> --threads 1 <extra>`` and writes ``config.json``
+(``{"config", "script", "env_id", "seed", "command"}``) into the run folder before it launches.
+
+State of a run folder: ``summary.json`` present -> finished, skipped; else ``checkpoint.pt`` present -> relaunched
+with ``--resume <run dir>/checkpoint.pt`` appended to the same flags; else launched fresh (the script rewrites
+its ``eval.csv``). Runs are ordered seed-major (all configs of seed 1 first), so a cut grid holds whole seeds.
+
+Each run is a subprocess with ``OMP_NUM_THREADS=1 MKL_NUM_THREADS=1``, its stdout and stderr in
+``<run dir>/stdout.log`` (appended on resume). One progress line per finished run; failed runs (non-zero exit, or
+no ``summary.json``) are listed at the end with their exit code and log tail, and the exit code is then 1.
+Ctrl-C (or SIGTERM) sends SIGTERM to the running children (they checkpoint), waits for them
+(``--term-timeout``), and exits with 130; rerunning the same command resumes.
+
+``--print-commands`` prints, for every run that is not finished, one complete shell command
+(``env OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 <python> <script> ...``), and nothing else on stdout. All paths in it
+are absolute (interpreter, script, ``--runs-dir``, ``--resume``), so it runs from any directory; redirect its
+output yourself (``> <run dir>/stdout.log 2>&1``). It also writes each run's ``config.json``, so the report can
+name runs that were launched elsewhere. ``--dry-run`` only lists what would run, resume or be skipped, and
+writes nothing (with ``--print-commands``: prints the commands, writes nothing).
+
+Presets (the paper's tables and figures, SAC unless named; budget 5e5 steps, eval every 1e4 steps with
+100 episodes, seeds 1..10, each overridable by the flags) are listed by ``--list-presets``.
+"""
+import argparse
+import json
+import os
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+PANDA = ["PandaPush-v3", "PandaSlide-v3", "PandaPickAndPlace-v3"]
+FETCH = ["FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4"]
+MAZES = ["PointMaze-Wall-v3", "PointMaze-S-v3"]
+PAPER_BUDGET = {"total_timesteps": 500_000, "eval_freq": 10_000, "eval_episodes": 100, "seeds": list(range(1, 11))}
+
+# ----------------------------------------------------------------------------------------------------------------
+# config labels
+
+ALGORITHMS = {"baseline": ("Baseline", False, False), "hier": ("HiER", True, False),
+              "ise": ("ISE", False, True), "hier+": ("HiER+", True, True)}  # name -> (canonical, hier, ise)
+COMPONENTS = ("HER", "PER")
+LAMBDA_MODES = ("fix", "predefined", "ama")
+XI_MODES = ("fix", "prioritized")
+ISE_MODES = ("predefined", "self-paced", "control", "control-adaptive")
+SHORT_KEYS = ("lambda", "xi", "ise")
+DEFAULT_LAMBDA_FIX = -20.0  # the scripts' --hier-lambda-fix
+DEFAULT_XI = 0.5  # the scripts' --hier-xi
+# flags the label grammar or the runner sets: neither a raw option nor --extra may name them
+RESERVED = {"her", "no-her", "per", "no-per", "hier", "no-hier", "ise", "hier-lambda-mode", "hier-lambda-fix",
+            "hier-xi-mode", "hier-xi", "env-id", "seed", "total-timesteps", "eval-freq", "eval-episodes",
+            "checkpoint-freq", "runs-dir", "run-name", "resume"}
+FLAG_NAME = re.compile(r"^[a-z][a-z0-9]*(-[a-z0-9]+)*$")
+
+
+def _num(text, what):
+    """A number as its canonical string (``%g``: '-20', '0.25')."""
+    try:
+        return "%g" % float(text)
+    except ValueError:
+        raise ValueError(f"{what}: {text!r} is not a number") from None
+
+
+def _flag(name, value):
+    """``--name value``; ``--name=value`` when the value starts with '-' so it cannot read as a flag."""
+    return [f"--{name}={value}"] if value.startswith("-") else [f"--{name}", value]
+
+
+@dataclass(frozen=True)
+class Config:
+    algorithm: str  # canonical: Baseline, HiER, ISE, HiER+
+    her: bool
+    per: bool
+    options: tuple  # canonical ((key, value), ...), paper defaults dropped
+
+    @property
+    def hier(self):
+        return ALGORITHMS[self.algorithm.lower()][1]
+
+    @property
+    def ise(self):
+        return ALGORITHMS[self.algorithm.lower()][2]
+
+    @property
+    def label(self):
+        comps = [c for c, on in (("HER", self.her), ("PER", self.per)) if on]
+        text = self.algorithm + (f" [{' & '.join(comps)}]" if comps else "")
+        if self.options:
+            text += " [" + ", ".join(f"{k}={v}" for k, v in self.options) + "]"
+        return text
+
+    @property
+    def slug(self):
+        parts = [self.algorithm.lower().replace("+", "plus")]
+        comps = [c.lower() for c, on in (("HER", self.her), ("PER", self.per)) if on]
+        if comps:
+            parts.append("-".join(comps))
+        parts += [re.sub(r"[^a-z0-9.-]", "-", f"{k}-{v}".lower().replace(" ", "-")) for k, v in self.options]
+        return "_".join(parts)
+
+    @property
+    def flags(self):
+        opts = dict(self.options)
+        ise_mode = opts.get("ise", "self-paced") if self.ise else "none"
+        out = ["--her" if self.her else "--no-her", "--per" if self.per else "--no-per",
+               "--hier" if self.hier else "--no-hier", "--ise", ise_mode]
+        for key, value in self.options:
+            if key in ("lambda", "xi"):
+                mode, *num = value.split()
+                out += ["--hier-lambda-mode" if key == "lambda" else "--hier-xi-mode", mode]
+                if num:
+                    out += _flag("hier-lambda-fix" if key == "lambda" else "hier-xi", num[0])
+            elif key != "ise":
+                if value in ("true", "false"):
+                    out.append(f"--{key}" if value == "true" else f"--no-{key}")
+                else:
+                    out += _flag(key, value)
+        return out
+
+
+def parse_config(label):
+    """Parse a config label (module docstring) into its canonical Config; ValueError names what is wrong."""
+    m = re.fullmatch(r"\s*([A-Za-z]+\+?)\s*((?:\[[^\[\]]*\]\s*)*)", label)
+    if not m:
+        raise ValueError(f"config {label!r}: expected 'ALGORITHM [COMPONENTS] [key=value, ...]'")
+    name = m.group(1).lower()
+    if name not in ALGORITHMS:
+        raise ValueError(f"config {label!r}: unknown algorithm {m.group(1)!r} (one of Baseline, HiER, ISE, HiER+)")
+    algorithm, hier, ise = ALGORITHMS[name]
+    comps, options, seen_components = set(), {}, False
+    for body in re.findall(r"\[([^\[\]]*)\]", m.group(2)):
+        items = [x.strip() for x in re.split(r"[&,]", body)]
+        if not any(items):
+            raise ValueError(f"config {label!r}: empty brackets")
+        if "=" not in body:  # a components bracket
+            if seen_components:
+                raise ValueError(f"config {label!r}: name the components in one bracket, e.g. [HER & PER]")
+            seen_components = True
+            for item in items:
+                if item.upper() not in COMPONENTS or item.upper() in comps:
+                    raise ValueError(f"config {label!r}: bad component {item!r} (HER and/or PER, each once)")
+                comps.add(item.upper())
+            continue
+        for item in (x.strip() for x in body.split(",")):
+            if "=" not in item:
+                raise ValueError(f"config {label!r}: {item!r} in an options bracket is not key=value "
+                                 "(components go in their own bracket: [HER] [xi=fix 0.25])")
+            key, value = (s.strip() for s in item.split("=", 1))
+            key = key.lower()
+            if key in options:
+                raise ValueError(f"config {label!r}: option {key!r} given twice")
+            options[key] = " ".join(value.split())
+    her, per = "HER" in comps, "PER" in comps
+
+    canon = []
+    for key in SHORT_KEYS:
+        if key not in options:
+            continue
+        value = options.pop(key)
+        words = value.lower().split()
+        if key == "ise":
+            if not ise:
+                raise ValueError(f"config {label!r}: ise= needs ISE or HiER+")
+            if len(words) != 1 or words[0] not in ISE_MODES:
+                raise ValueError(f"config {label!r}: ise={value!r}, expected one of {', '.join(ISE_MODES)}")
+            if words[0] != "self-paced":
+                canon.append(("ise", words[0]))
+            continue
+        if not hier:
+            raise ValueError(f"config {label!r}: {key}= needs HiER or HiER+")
+        modes = LAMBDA_MODES if key == "lambda" else XI_MODES
+        if not words or words[0] not in modes or len(words) > 2 or (len(words) == 2 and words[0] != "fix"):
+            raise ValueError(f"config {label!r}: {key}={value!r}, expected one of {', '.join(modes)}"
+                             " (only fix takes a number)")
+        mode, num = words[0], (_num(words[1], f"config {label!r}: {key}") if len(words) == 2 else None)
+        if key == "lambda":
+            num = None if num is not None and float(num) == DEFAULT_LAMBDA_FIX else num
+            if mode != "predefined":
+                canon.append(("lambda", mode + (f" {num}" if num is not None else "")))
+        else:
+            if num is not None and not 0.0 <= float(num) <= 1.0:
+                raise ValueError(f"config {label!r}: xi={value!r}, the share must be in [0, 1]")
+            num = None if num is not None and float(num) == DEFAULT_XI else num
+            if not (mode == ("prioritized" if per else "fix") and num is None):
+                canon.append(("xi", mode + (f" {num}" if num is not None else "")))
+    for key in sorted(options):
+        value = options[key]
+        if not FLAG_NAME.match(key):
+            raise ValueError(f"config {label!r}: option {key!r} is neither lambda, xi, ise nor a kebab-case flag")
+        if key in RESERVED or key.startswith("no-") and key[3:] in RESERVED:
+            raise ValueError(f"config {label!r}: --{key} is set by the label or the runner; use the label syntax")
+        if not value or " " in value:
+            raise ValueError(f"config {label!r}: option {key}={value!r} needs one value without spaces")
+        canon.append((key, value))
+    return Config(algorithm, her, per, tuple(canon))
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# presets
+
+ALL16 = [f"{a}{c}" for a in ("Baseline", "HiER", "ISE", "HiER+") for c in ("", " [HER]", " [PER]", " [HER & PER]")]
+FOUR = ["Baseline", "Baseline [HER]", "HiER", "HiER [HER]"]
+
+
+def _preset(description, env_ids, configs, scripts=("sac_hier.py",), **budget):
+    return {"description": description, "scripts": list(scripts), "env_ids": list(env_ids),
+            "configs": list(configs), **PAPER_BUDGET, **budget}
+
+
+PRESETS = {
+    "table3": _preset("Tab. 3: Panda-Gym, the 3 simplified configs", PANDA,
+                      ["Baseline [HER]", "HiER [HER]", "HiER+ [HER]"]),
+    "table4": _preset("Tab. 4/5: Panda-Gym, all 16 configs (HER, PER, ISE, HiER)", PANDA, ALL16),
+    "table6": _preset("Tab. 6: Fetch (paper: v2, here v4)", FETCH, FOUR),
+    "table7": _preset("Tab. 7: PointMaze mazes (gamma 1 is the scripts' maze default)", MAZES, FOUR),
+    "table8": _preset("Tab. 8 / Fig. 16: E2H-ISE c modes with/without HER and HiER, no PER, PandaSlide",
+                      ["PandaSlide-v3"],
+                      [f"{a}{c} [ise={m}]" for a in ("ISE", "HiER+") for c in ("", " [HER]") for m in ISE_MODES]),
+    "table9": _preset("Tab. 9 / Fig. 17: TD3 and DDPG, Baseline [HER] vs HiER+ [HER], Panda-Gym", PANDA,
+                      ["Baseline [HER]", "HiER+ [HER]"], scripts=("td3_hier.py", "ddpg_hier.py")),
+    "fig13-14": _preset("Figs. 13a-b/14: lambda modes, no HER/PER/ISE, PandaSlide (ama: M = 0 as in the caption)",
+                        ["PandaSlide-v3"],
+                        ["Baseline", "HiER [lambda=fix]", "HiER [lambda=predefined]",
+                         "HiER [lambda=ama, hier-ama-m=0]"]),
+    "fig15": _preset("Figs. 13c/15: xi modes, HER + ISE, no PER, PandaSlide (ISE [HER]: without HiER)",
+                     ["PandaSlide-v3"],
+                     ["ISE [HER]", "HiER+ [HER] [xi=fix 0.25]", "HiER+ [HER] [xi=fix 0.5]",
+                      "HiER+ [HER] [xi=prioritized]"]),
+    "smoke": _preset("tiny check of the harness: 1 env, 2 configs, 1 seed, 2000 steps", ["PandaPush-v3"],
+                     ["Baseline [HER]", "HiER+ [HER]"], total_timesteps=2000, eval_freq=1000, eval_episodes=5,
+                     seeds=[1]),
+}
+
+# ----------------------------------------------------------------------------------------------------------------
+# the grid
+
+
+@dataclass(frozen=True)
+class Run:
+    script: str  # absolute path
+    env_id: str
+    config: Config
+    seed: int
+    name: str
+    run_dir: str  # absolute path
+    command: tuple  # full argv of a fresh launch (without --resume)
+
+    @property
+    def checkpoint(self):
+        return os.path.join(self.run_dir, "checkpoint.pt")
+
+    def state(self):
+        """'done' (summary.json), 'resume' (checkpoint.pt) or 'fresh'."""
+        if os.path.exists(os.path.join(self.run_dir, "summary.json")):
+            return "done"
+        return "resume" if os.path.exists(self.checkpoint) else "fresh"
+
+    def argv(self, state):
+        return list(self.command) + (["--resume", self.checkpoint] if state == "resume" else [])
+
+
+def run_name(script, env_id, config, seed):
+    stem = os.path.splitext(os.path.basename(script))[0]
+    return f"{stem}__{re.sub(r'[^A-Za-z0-9._-]', '-', env_id)}__{config.slug}__s{seed}"
+
+
+def expand(scripts, env_ids, configs, seeds, total_timesteps, eval_freq, eval_episodes, results,
+           python=sys.executable, script_dir=ROOT, checkpoint_freq=None, extra=()):
+    """The grid as Runs, seed-major; labels are parsed and de-duplicated by their canonical form."""
+    for token in extra:
+        name = token.split("=", 1)[0]
+        if name.startswith("--") and (name[2:] in RESERVED or name[2:].startswith("no-") and name[3:] in RESERVED):
+            raise ValueError(f"--extra may not set {name}: the label, the runner or its own flag sets it")
+    parsed = {}
+    for label in configs:
+        cfg = parse_config(label)
+        parsed.setdefault(cfg.slug, cfg)
+        if parsed[cfg.slug] != cfg:
+            raise ValueError(f"configs {parsed[cfg.slug].label!r} and {cfg.label!r} have the same slug")
+    results = os.path.abspath(results)
+    scripts = [os.path.abspath(s if os.path.isabs(s) else os.path.join(script_dir, s)) for s in dict.fromkeys(scripts)]
+    runs = []
+    for seed in dict.fromkeys(seeds):
+        for script in scripts:
+            for env_id in dict.fromkeys(env_ids):
+                for cfg in parsed.values():
+                    name = run_name(script, env_id, cfg, seed)
+                    cmd = [python, script, "--env-id", env_id, "--seed", str(seed),
+                           "--total-timesteps", str(total_timesteps), "--eval-freq", str(eval_freq),
+                           "--eval-episodes", str(eval_episodes), *cfg.flags]
+                    if checkpoint_freq is not None:
+                        cmd += ["--checkpoint-freq", str(checkpoint_freq)]
+                    cmd += ["--runs-dir", results, "--run-name", name, "--threads", "1", *extra]
+                    runs.append(Run(script, env_id, cfg, seed, name, os.path.join(results, name), tuple(cmd)))
+    return runs
+
+
+def write_config(run):
+    """config.json: what the report needs to name the run (written before every launch)."""
+    os.makedirs(run.run_dir, exist_ok=True)
+    path = os.path.join(run.run_dir, "config.json")
+    with open(path + ".tmp", "w") as f:
+        json.dump({"config": run.config.label, "script": os.path.basename(run.script), "env_id": run.env_id,
+                   "seed": run.seed, "command": list(run.command)}, f, indent=2)
+    os.replace(path + ".tmp", path)
+
+
+def warn_if_changed(run):
+    """Warn when the run folder holds a run made with another command (budget, --extra) than this one."""
+    try:
+        with open(os.path.join(run.run_dir, "config.json")) as f:
+            old = json.load(f).get("command", [])
+    except (OSError, ValueError):
+        return
+    if list(old[2:]) != list(run.command[2:]):
+        print(f"warning: {run.name} was set up with another command (see its config.json); its state is used "
+              "as it is: use another --results folder for another budget", file=sys.stderr)
+
+
+def child_env():
+    return dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+
+
+def log_tail(path, lines=20):
+    try:
+        with open(path, errors="replace") as f:
+            return "".join(f.readlines()[-lines:])
+    except OSError:
+        return "(no stdout.log)\n"
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def run_pool(jobs, workers, term_timeout=120.0, poll=0.05, out=None):
+    """Run [(Run, state)] with `workers` subprocesses; returns (failed [(Run, why)], interrupted)."""
+    out = out or sys.stdout
+    pending, running, failed, n, k = list(jobs), [], [], len(jobs), 0
+    env = child_env()
+    old_term = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        while pending or running:
+            while pending and len(running) < workers:
+                run, state = pending.pop(0)
+                write_config(run)
+                log_path = os.path.join(run.run_dir, "stdout.log")
+                log = open(log_path, "a" if state == "resume" else "w")
+                if state == "resume":
+                    log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} resumed from {run.checkpoint} ===\n")
+                    log.flush()
+                try:  # own session: a terminal Ctrl-C reaches the runner only, which then sends SIGTERM
+                    proc = subprocess.Popen(run.argv(state), stdout=log, stderr=subprocess.STDOUT,
+                                            stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+                except OSError as e:
+                    log.write(f"cannot start: {e}\n")
+                    log.close()
+                    k += 1
+                    failed.append((run, f"cannot start: {e}"))
+                    print(f"[{k}/{n}] FAILED {run.name} (cannot start: {e})", file=out, flush=True)
+                    continue
+                running.append((proc, run, log, time.time()))
+            time.sleep(poll)
+            for item in list(running):
+                proc, run, log, t0 = item
+                rc = proc.poll()
+                if rc is None:
+                    continue
+                running.remove(item)
+                log.close()
+                k += 1
+                summary = os.path.join(run.run_dir, "summary.json")
+                if rc == 0 and os.path.exists(summary):
+                    try:
+                        with open(summary) as f:
+                            best = json.load(f).get("best_success_rate")
+                    except (OSError, ValueError):
+                        best = None
+                    extra = f", best success {best:.2f}" if isinstance(best, (int, float)) else ""
+                    print(f"[{k}/{n}] done   {run.name} ({time.time() - t0:.0f} s{extra})", file=out, flush=True)
+                else:
+                    why = f"exit code {rc}" if rc != 0 else "exit code 0 but no summary.json"
+                    failed.append((run, why))
+                    print(f"[{k}/{n}] FAILED {run.name} ({why})", file=out, flush=True)
+        return failed, False
+    except KeyboardInterrupt:
+        procs = [item[0] for item in running]
+        print(f"\ninterrupted: sending SIGTERM to {len(procs)} running run(s), waiting up to {term_timeout:.0f} s "
+              "for them to checkpoint", file=sys.stderr, flush=True)
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        deadline = time.time() + term_timeout
+        try:
+            while any(p.poll() is None for p in procs) and time.time() < deadline:
+                time.sleep(poll)
+        except KeyboardInterrupt:
+            pass
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        for item in running:
+            item[2].close()
+        print("rerun the same command to resume", file=sys.stderr, flush=True)
+        return failed, True
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# command line
+
+
+def _count(text):
+    value = float(text)
+    if value != int(value) or value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive whole number")
+    return int(value)
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="Label syntax, run folders and resuming: see the module docstring.")
+    p.add_argument("--preset", choices=sorted(PRESETS), help="a paper table/figure grid (--list-presets)")
+    p.add_argument("--list-presets", action="store_true", help="list the presets with their run counts and exit")
+    p.add_argument("--scripts", nargs="+", help="training scripts, relative to --script-dir (default: sac_hier.py)")
+    p.add_argument("--env-ids", nargs="+")
+    p.add_argument("--configs", nargs="+", help='config labels, e.g. "Baseline [HER]" "HiER+ [HER] [xi=fix 0.25]"')
+    p.add_argument("--seeds", nargs="+", type=int, help="default: 1..10")
+    p.add_argument("--total-timesteps", type=_count, help="default: 5e5 (smoke: 2000)")
+    p.add_argument("--eval-freq", type=_count, help="default: 1e4 (smoke: 1000)")
+    p.add_argument("--eval-episodes", type=_count, help="default: 100 (smoke: 5)")
+    p.add_argument("--checkpoint-freq", type=_count, help="passed on to the scripts (env steps between checkpoints)")
+    p.add_argument("--extra", default="", help='more script flags for every run, one string: "--learning-starts 500"')
+    p.add_argument("--workers", type=_count, default=1, help="runs at a time (each on one thread)")
+    p.add_argument("--results", help="folder that holds the run folders (required unless --list-presets)")
+    p.add_argument("--python", default=sys.executable, help="interpreter of the runs (default: this one)")
+    p.add_argument("--script-dir", default=ROOT, help="where the scripts are (default: the project root)")
+    p.add_argument("--term-timeout", type=float, default=120.0,
+                   help="seconds to wait for SIGTERM-ed runs to checkpoint on Ctrl-C before killing them")
+    p.add_argument("--print-commands", action="store_true",
+                   help="print one shell command per unfinished run (absolute paths) and nothing else")
+    p.add_argument("--dry-run", action="store_true", help="list what would run, resume or be skipped")
+    args = p.parse_args(argv)
+    if args.list_presets:
+        return p, args
+    if not args.results:
+        p.error("--results is required")
+    if not args.preset and not (args.env_ids and args.configs):
+        p.error("give --preset, or --env-ids and --configs")
+    return p, args
+
+
+def grid_from_args(args):
+    """The preset's grid (or the paper budget) with the given flags on top."""
+    base = PRESETS[args.preset] if args.preset else {"scripts": ["sac_hier.py"], **PAPER_BUDGET}
+    pick = {k: getattr(args, k) if getattr(args, k) is not None else base.get(k)
+            for k in ("scripts", "env_ids", "configs", "seeds", "total_timesteps", "eval_freq", "eval_episodes")}
+    return expand(**pick, results=args.results, python=args.python, script_dir=args.script_dir,
+                  checkpoint_freq=args.checkpoint_freq, extra=shlex.split(args.extra))
+
+
+def list_presets(out=None):
+    out = out or sys.stdout
+    for name, pre in PRESETS.items():
+        n = len(pre["scripts"]) * len(pre["env_ids"]) * len({parse_config(c).slug for c in pre["configs"]})
+        n *= len(pre["seeds"])
+        print(f"{name:9s} {n:4d} runs  {len(pre['scripts'])} script(s) x {len(pre['env_ids'])} env(s) x "
+              f"{len(pre['configs'])} configs x {len(pre['seeds'])} seed(s), {pre['total_timesteps']} steps: "
+              f"{pre['description']}", file=out)
+        for c in pre["configs"]:
+            print(f"{'':15s}{c!r:44s} {' '.join(parse_config(c).flags)}", file=out)
+
+
+def main(argv=None):
+    parser, args = parse_args(argv)
+    if args.list_presets:
+        list_presets()
+        return 0
+    try:
+        runs = grid_from_args(args)
+    except ValueError as e:
+        parser.error(str(e))
+    jobs = [(run, run.state()) for run in runs]
+    for run, _ in jobs:
+        warn_if_changed(run)
+    if args.print_commands:
+        for run, state in jobs:
+            if state != "done":
+                if not args.dry_run:
+                    write_config(run)
+                print(shlex.join(["env", "OMP_NUM_THREADS=1", "MKL_NUM_THREADS=1", *run.argv(state)]))
+        return 0
+    counts = {s: sum(st == s for _, st in jobs) for s in ("done", "resume", "fresh")}
+    if args.dry_run:
+        for run, state in jobs:
+            what = {"done": "skip   ", "resume": "resume ", "fresh": "run    "}[state]
+            print(what + run.name + (f"  (from {run.checkpoint})" if state == "resume" else ""))
+        print(f"{len(jobs)} runs: {counts['fresh']} to run, {counts['resume']} to resume, "
+              f"{counts['done']} finished (skipped)")
+        return 0
+    missing = sorted({run.script for run in runs if not os.path.exists(run.script)})
+    if missing:
+        parser.error("missing script(s): " + ", ".join(missing))
+    todo = [(run, state) for run, state in jobs if state != "done"]
+    print(f"{len(jobs)} runs in {os.path.abspath(args.results)}: {counts['fresh']} to run, {counts['resume']} to "
+          f"resume, {counts['done']} finished (skipped); {args.workers} worker(s)", flush=True)
+    t0 = time.time()
+    failed, interrupted = run_pool(todo, args.workers, term_timeout=args.term_timeout)
+    if interrupted:
+        return 130
+    print(f"{len(todo) - len(failed)} finished, {len(failed)} failed, {counts['done']} skipped "
+          f"in {time.time() - t0:.0f} s")
+    for run, why in failed:
+        log = os.path.join(run.run_dir, "stdout.log")
+        print(f"\nFAILED {run.name}: {why}; last lines of {log}:\n{log_tail(log)}", end="")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

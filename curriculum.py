@@ -1,0 +1,363 @@
+"""E2H-ISE curriculum and environment adapters for HiER / HiER+ (Horvath et al., IEEE Access 2024).
+
+E2H-ISE (Section IV-B) controls the entropy of the initial state-goal distribution mu_0 with one
+number c in [0, 1]: c = 1 is the env's own (uniform) mu_0, c = 0 its centre point, and values in
+between shrink mu_0 around that centre. c starts at 0 (Algorithm 1 line 1) and is updated once per
+training episode, before the next reset (line 19). Evaluation always uses c = 1 on a separate env.
+
+This module holds everything of the project that knows about environments:
+
+* ``ISECurriculum`` -- the c schedule: ``predefined`` profile, ``self-paced`` (Eq. 5),
+  ``control`` (Eq. 6) and ``control-adaptive`` (Eqs. 6-7).
+* ``E2HISEWrapper`` -- applies c to mu_0 of the three supported env families:
+  panda-gym (task ranges), gymnasium-robotics Fetch (object/target ranges) and PointMaze
+  (reset/goal cells and their jitter). At c = 1 the env's own code runs untouched.
+* ``register_paper_mazes`` -- the paper's two PointMaze maps with the reward of Eq. 1.
+* ``env_family`` / ``goal_env_functions`` -- vectorised reward and termination of a goal env,
+  as HER relabelling (``buffers.py``) needs them.
+"""
+
+from __future__ import annotations
+
+import math
+from contextlib import contextmanager
+
+import gymnasium as gym
+import numpy as np
+from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
+from gymnasium_robotics.envs.maze.maps import GOAL as G
+from gymnasium_robotics.envs.maze.maps import RESET as R
+from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
+from panda_gym.envs.core import RobotTaskEnv
+
+from buffers import PROFILES, Window, profile
+
+ISE_MODES = ("none", "predefined", "self-paced", "control", "control-adaptive")
+DEFAULT_DELTA = {"self-paced": 0.05, "control": 0.01, "control-adaptive": 0.01}  # paper defaults of delta
+
+
+def _check(ok: bool, msg: str) -> None:
+    if not ok:
+        raise ValueError(msg)
+
+
+# ---------------------------------------------------------------------------------------------------
+# The c schedule
+# ---------------------------------------------------------------------------------------------------
+class ISECurriculum:
+    """The c schedule of E2H-ISE (Section IV-B). Call ``update`` once per finished training episode."""
+
+    def __init__(self, mode: str, total_timesteps: int, *, z_sat=0.8, profile="linear", psi_low=0.2,
+                 psi_high=0.8, delta=None, w=20, psi=0.8, Delta=0.2, psi_max=0.9, eval_w=3):
+        _check(mode in ISE_MODES, f"--ise must be one of {ISE_MODES}, got {mode!r}")
+        _check(int(total_timesteps) == total_timesteps and total_timesteps >= 1,
+               f"--total-timesteps must be an integer >= 1, got {total_timesteps}")
+        _check(0.0 < z_sat <= 1.0, f"--ise-z-sat must be in (0, 1], got {z_sat}")
+        _check(profile in PROFILES, f"--ise-profile must be one of {PROFILES}, got {profile!r}")
+        for flag, value in (("--ise-psi-low", psi_low), ("--ise-psi-high", psi_high), ("--ise-psi", psi),
+                            ("--ise-psi-shift", Delta), ("--ise-psi-max", psi_max)):
+            _check(0.0 <= value <= 1.0, f"{flag} must be in [0, 1], got {value}")
+        _check(psi_low <= psi_high, f"--ise-psi-low ({psi_low}) must be <= --ise-psi-high ({psi_high})")
+        delta = DEFAULT_DELTA.get(mode) if delta is None else delta  # None for modes that do not use it
+        _check(delta is None or 0.0 < delta <= 1.0, f"--ise-delta must be in (0, 1], got {delta}")
+        for flag, value in (("--ise-w", w), ("--ise-eval-w", eval_w)):
+            _check(int(value) == value and value >= 1, f"{flag} must be an integer >= 1, got {value}")
+
+        self.mode, self.total_timesteps = mode, int(total_timesteps)
+        self.z_sat, self.profile = float(z_sat), profile
+        self.psi_low, self.psi_high, self.delta = float(psi_low), float(psi_high), delta
+        self.w, self.psi, self.Delta, self.psi_max = int(w), float(psi), float(Delta), float(psi_max)
+        self.c = 1.0 if mode == "none" else 0.0  # Alg. 1 line 1: c <- 0
+        self.j = 0  # training episodes seen
+        self.window = Window(self.w)  # P_train,w: the last w training successes
+        self.eval_window = Window(int(eval_w))  # the last eval_w evaluation success rates (Eq. 7)
+
+    @property
+    def psi_j(self) -> float:
+        """Target success rate of the control modes: psi (Eq. 6) or the adaptive psi_j (Eq. 7)."""
+        if self.mode == "control-adaptive":
+            return min(self.psi_max, self.Delta + self.eval_window.mean())  # Eq. 7 (mean 0 before any eval)
+        return self.psi
+
+    def update(self, success: bool, global_step: int) -> float:
+        """Record a finished training episode and return the c for the next one (Alg. 1 line 19)."""
+        self.j += 1
+        self.window.append(float(success))
+        if self.mode == "predefined":
+            self.c = min(1.0, profile(global_step / (self.z_sat * self.total_timesteps), self.profile))
+        elif self.mode == "self-paced" and self.window.full():
+            p_train = self.window.mean()
+            if p_train > self.psi_high:  # Eq. 5: self-paced c update, case 1
+                self.c = min(1.0, self.c + self.delta)
+            elif p_train < self.psi_low:  # Eq. 5, case 2
+                self.c = max(0.0, self.c - self.delta)
+            else:  # Eq. 5, case 3: c unchanged, the window keeps sliding
+                return self.c
+            self.window.clear()  # after any update of c: empty P_train,w, restart after w new episodes
+        elif self.mode in ("control", "control-adaptive") and self.j > self.w:  # updates only if j > w
+            step = self.delta if self.window.mean() >= self.psi_j else -self.delta  # Eq. 6
+            self.c = min(1.0, max(0.0, self.c + step))
+        return self.c
+
+    def record_eval(self, success_rate: float) -> None:
+        """Feed the success rate of an evaluation (used by control-adaptive, Eq. 7)."""
+        _check(0.0 <= success_rate <= 1.0, f"eval success rate must be in [0, 1], got {success_rate}")
+        self.eval_window.append(float(success_rate))
+
+    def state_dict(self) -> dict:
+        return {"mode": self.mode, "c": self.c, "j": self.j, "window": self.window.state_dict(),
+                "eval_window": self.eval_window.state_dict()}
+
+    def load_state_dict(self, d: dict) -> None:
+        _check(d["mode"] == self.mode, f"--ise {self.mode!r} cannot load a state saved with --ise {d['mode']!r}")
+        self.c, self.j = float(d["c"]), int(d["j"])
+        self.window.load_state_dict(d["window"])
+        self.eval_window.load_state_dict(d["eval_window"])
+
+
+# ---------------------------------------------------------------------------------------------------
+# The paper's mazes (Section V-E, Fig. 11)
+# ---------------------------------------------------------------------------------------------------
+WALL_MAZE = [[1, 1, 1, 1, 1, 1, 1],
+             [1, R, R, 0, G, G, 1],
+             [1, R, R, 1, G, G, 1],
+             [1, R, R, 1, G, G, 1],
+             [1, R, R, 1, G, G, 1],
+             [1, R, R, 0, G, G, 1],
+             [1, 1, 1, 1, 1, 1, 1]]
+S_MAZE = [[1, 1, 1, 1, 1, 1, 1],
+          [1, R, 1, 0, 0, G, 1],
+          [1, R, 1, 0, 1, G, 1],
+          [1, R, 1, 0, 1, G, 1],
+          [1, R, 1, 0, 1, G, 1],
+          [1, R, 0, 0, 1, G, 1],
+          [1, 1, 1, 1, 1, 1, 1]]
+PAPER_MAZES = {"PointMaze-Wall-v3": WALL_MAZE, "PointMaze-S-v3": S_MAZE}
+MAZE_GOAL_RADIUS = 0.45  # PointMaze: success (and, episodic, termination) iff |achieved - desired| <= 0.45
+
+
+class PaperPointMazeEnv(PointMazeEnv):
+    """PointMaze whose reward follows Eq. 1: 0 on success, -1 otherwise (gymnasium-robotics gives 1 / 0).
+
+    step() calls self.compute_reward, so the step reward and HER's relabelled reward are the same.
+    """
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        return super().compute_reward(achieved_goal, desired_goal, info) - 1.0  # Eq. 1: {0, 1} -> {-1, 0}
+
+
+def register_paper_mazes() -> None:
+    """Register PointMaze-Wall-v3 and PointMaze-S-v3 (episodic, sparse, 500 steps). Idempotent."""
+    for env_id, maze_map in PAPER_MAZES.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=PaperPointMazeEnv, max_episode_steps=500,
+                         kwargs={"maze_map": maze_map, "continuing_task": False, "reward_type": "sparse"})
+
+
+# ---------------------------------------------------------------------------------------------------
+# Vectorised reward / termination of goal envs (for HER)
+# ---------------------------------------------------------------------------------------------------
+def env_family(env) -> str | None:
+    """"panda", "fetch" or "maze" from the type of env.unwrapped; None for any other env."""
+    u = env.unwrapped
+    if isinstance(u, RobotTaskEnv):
+        return "panda"
+    if isinstance(u, MujocoFetchEnv):
+        return "fetch"
+    if isinstance(u, PointMazeEnv):
+        return "maze"
+    return None
+
+
+def _vectorised(fn):
+    """fn(achieved_goal, desired_goal) on (n, g) arrays -> float32 (n,); row by row where fn is not vectorised."""
+
+    def f(achieved_goal, desired_goal):
+        ag, dg = np.asarray(achieved_goal), np.asarray(desired_goal)
+        try:
+            out = np.asarray(fn(ag, dg), dtype=np.float32)
+        except Exception:  # e.g. an assert on the shapes of single goals
+            out = None
+        if out is None or out.shape != ag.shape[:1]:
+            out = np.array([fn(a, d) for a, d in zip(ag, dg)], dtype=np.float32).reshape(len(ag))
+        return out
+
+    return f
+
+
+def _never(achieved_goal, desired_goal):
+    return np.zeros(len(achieved_goal), dtype=np.float32)
+
+
+def goal_env_functions(env):
+    """(compute_reward, compute_terminated, success_key) of a goal env; both functions map (n, g), (n, g) -> (n,)."""
+    space = env.observation_space
+    keys = {"observation", "achieved_goal", "desired_goal"}
+    env_id = env.spec.id if env.spec is not None else str(env)
+    _check(isinstance(space, gym.spaces.Dict) and keys <= set(space.spaces),
+           f"--env-id {env_id!r} is not a goal env: its observation space must be a Dict with keys {sorted(keys)}")
+    try:
+        env_reward = env.get_wrapper_attr("compute_reward")  # a reward-shifting wrapper's own, if any
+    except AttributeError:
+        raise ValueError(f"--env-id {env_id!r} is not a goal env: it has no compute_reward") from None
+    compute_reward = _vectorised(lambda ag, dg: env_reward(ag, dg, {}))
+    family, u = env_family(env), env.unwrapped
+
+    if family == "panda":  # RobotTaskEnv.step: terminated = task.is_success(achieved, desired)
+        return compute_reward, _vectorised(u.task.is_success), "is_success"
+    if family == "fetch":  # Fetch tasks are continuing: compute_terminated is always False
+        return compute_reward, _never, "is_success"
+    if family == "maze":  # MazeEnv.compute_terminated: episodic tasks end when |achieved - desired| <= 0.45
+        if u.continuing_task:
+            return compute_reward, _never, "success"
+
+        def maze_terminated(achieved_goal, desired_goal):
+            d = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
+            return (d <= MAZE_GOAL_RADIUS).astype(np.float32)
+
+        return compute_reward, maze_terminated, "success"
+
+    try:  # any other goal env: its own compute_terminated, one row at a time
+        env_terminated = env.get_wrapper_attr("compute_terminated")
+    except AttributeError:
+        return compute_reward, _never, "is_success"
+
+    def compute_terminated(achieved_goal, desired_goal):
+        rows = zip(np.asarray(achieved_goal), np.asarray(desired_goal))
+        return np.array([bool(env_terminated(a, d, {})) for a, d in rows], dtype=np.float32)
+
+    return compute_reward, compute_terminated, "is_success"
+
+
+# ---------------------------------------------------------------------------------------------------
+# Applying c to mu_0
+# ---------------------------------------------------------------------------------------------------
+PANDA_RANGES = (("obj_range_low", "obj_range_high"), ("goal_range_low", "goal_range_high"))
+FETCH_OBJECT_MIN_DIST = 0.1  # Fetch _reset_sim: the object starts >= 0.1 from the gripper (xy)
+
+
+@contextmanager
+def _patched(obj, **attrs):
+    """Set attributes of obj inside a with block, then put the original objects back exactly."""
+    missing = object()
+    saved = {name: obj.__dict__.get(name, missing) for name in attrs}
+    try:
+        for name, value in attrs.items():
+            setattr(obj, name, value)
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is missing:
+                delattr(obj, name)  # drop an instance override of a class method
+            else:
+                setattr(obj, name, value)
+
+
+def _centre_first(points):
+    """Cells (xy) ordered by distance to the centroid of their set; ties keep the map's order."""
+    pts = np.array(points, dtype=np.float64)
+    d = np.round(np.linalg.norm(pts - pts.mean(axis=0), axis=1), 9)
+    return [points[i] for i in np.argsort(d, kind="stable")]
+
+
+def _n_cells(c: float, n: int) -> int:
+    """ceil(c * n), at least one cell."""
+    return max(1, math.ceil(round(c * n, 9)))
+
+
+def _fetch_reset_sim(u, c: float) -> bool:
+    """Fetch's _reset_sim with the object offset drawn from c times the env's own distribution.
+
+    The env draws offset ~ U(-obj_range, obj_range)^2 until |offset| >= 0.1, which never succeeds for a
+    small obj_range. Here obj_range is already scaled by c and the minimum distance is scaled too, so the
+    accepted region is the env's scaled by c (same acceptance rate) and c = 0 gives offset 0 at once.
+    """
+    with _patched(u, has_object=False):
+        type(u)._reset_sim(u)  # the env's own sim reset, without its object placement
+    while True:
+        offset = u.np_random.uniform(-u.obj_range, u.obj_range, size=2)
+        if np.linalg.norm(offset) >= FETCH_OBJECT_MIN_DIST * c:
+            break
+    qpos = u._utils.get_joint_qpos(u.model, u.data, "object0:joint")
+    qpos[:2] = u.initial_gripper_xpos[:2] + offset
+    u._utils.set_joint_qpos(u.model, u.data, "object0:joint", qpos)
+    u._mujoco.mj_forward(u.model, u.data)
+    return True
+
+
+class E2HISEWrapper(gym.Wrapper):
+    """Applies E2H-ISE's c to the env's initial state-goal distribution mu_0 at every reset.
+
+    Per family (the env's own attributes are scaled only during reset and restored right after; at c = 1
+    nothing is touched, so mu_0 is exactly the env's own):
+    * panda-gym: task.obj_range_low/high and task.goal_range_low/high shrink around their midpoints by c;
+      panda-gym then samples with its own rules (e.g. PickAndPlace's 30 % table goals). Robot start unchanged.
+    * Fetch: obj_range and target_range scale by c, and so does the object's minimum distance to the gripper.
+    * PointMaze: goal and reset cells are drawn among the ceil(c n) cells nearest the centroid of their set
+      (reset never in the goal's cell), and the jitter position_noise_range scales by c.
+    """
+
+    def __init__(self, env, c: float = 1.0):
+        super().__init__(env)
+        self.family = env_family(env)
+        _check(self.family is not None,
+               f"--ise: no E2H-ISE adapter for this env ({env.unwrapped}); supported: panda-gym, Fetch, PointMaze")
+        u = env.unwrapped
+        if self.family == "panda":
+            _check(any(hasattr(u.task, low) and hasattr(u.task, high) for low, high in PANDA_RANGES),
+                   f"--ise: no E2H-ISE adapter for this env ({u}): its task has no obj/goal ranges")
+        if self.family == "maze":
+            self._goal_order = _centre_first(u.maze.unique_goal_locations)
+            self._reset_order = _centre_first(u.maze.unique_reset_locations)
+        self.set_c(c)
+
+    @property
+    def c(self) -> float:
+        return self._c
+
+    def set_c(self, c: float) -> None:
+        """Set c; it takes effect at the next reset."""
+        _check(0.0 <= c <= 1.0, f"--ise: c must be in [0, 1], got {c}")
+        self._c = float(c)
+
+    def reset(self, *, seed=None, options=None):
+        if self._c == 1.0:  # the env's own mu_0, its own code path
+            return self.env.reset(seed=seed, options=options)
+        with self._scaled_mu0(self._c):
+            return self.env.reset(seed=seed, options=options)
+
+    def _scaled_mu0(self, c: float):
+        """A context in which the unwrapped env samples from mu_0(c)."""
+        u = self.env.unwrapped
+        if self.family == "panda":
+            ranges = {}
+            for low_name, high_name in PANDA_RANGES:
+                if hasattr(u.task, low_name) and hasattr(u.task, high_name):
+                    low, high = np.asarray(getattr(u.task, low_name)), np.asarray(getattr(u.task, high_name))
+                    mid, half = (low + high) / 2, (high - low) / 2
+                    ranges[low_name], ranges[high_name] = mid - c * half, mid + c * half
+            return _patched(u.task, **ranges)
+
+        if self.family == "fetch":
+            scaled = {"obj_range": u.obj_range * c, "target_range": u.target_range * c}
+            if u.has_object:
+                scaled["_reset_sim"] = lambda: _fetch_reset_sim(u, c)
+            return _patched(u, **scaled)
+
+        # maze: the env's reset draws its goal, then its reset position, through these two methods
+        cell = u.maze.maze_size_scaling
+        goals = self._goal_order[:_n_cells(c, len(self._goal_order))]
+        n_reset = _n_cells(c, len(self._reset_order))
+
+        def generate_target_goal():
+            return goals[u.np_random.integers(low=0, high=len(goals))].copy()
+
+        def generate_reset_pos():
+            # the env's own rule (a reset position > 0.5 cell from the goal): never the goal's cell, never a loop
+            apart = [p for p in self._reset_order if np.linalg.norm(p - u.goal) > 0.5 * cell][:n_reset]
+            if not apart:
+                raise RuntimeError("E2H-ISE: this maze has no reset cell apart from the goal cell")
+            return apart[u.np_random.integers(low=0, high=len(apart))].copy()
+
+        return _patched(u, generate_target_goal=generate_target_goal, generate_reset_pos=generate_reset_pos,
+                        position_noise_range=u.position_noise_range * c)

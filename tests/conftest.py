@@ -1,0 +1,32 @@
+"""Shared helpers: run a training script as a subprocess, the way a user does."""
+import csv
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+AGENTS = [s for s in ("sac_hier.py", "td3_hier.py", "ddpg_hier.py") if os.path.exists(os.path.join(ROOT, s))]
+# a tiny, fast budget: small networks and batches, few steps, short evaluations
+TINY = ["--total-timesteps", "300", "--learning-starts", "100", "--eval-freq", "150", "--eval-episodes", "1",
+        "--batch-size", "32", "--hidden-dim", "32", "--update-every", "25", "--buffer-size", "20000",
+        "--hier-buffer-size", "20000", "--log-freq", "100"]
+
+
+def run_script(script, args, runs_dir, timeout=600, run_name="run"):
+    """Run `python script args --runs-dir runs_dir --run-name run_name`; returns (CompletedProcess, run dir)."""
+    cmd = [sys.executable, os.path.join(ROOT, script), *args, "--runs-dir", str(runs_dir), "--run-name", run_name]
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONHASHSEED="0")
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=str(runs_dir), env=env)
+    return proc, os.path.join(str(runs_dir), run_name)
+
+
+def read_eval(run_dir):
+    with open(os.path.join(run_dir, "eval.csv")) as f:
+        return list(csv.reader(f))
+
+
+@pytest.fixture(params=AGENTS)
+def agent(request):
+    return request.param

@@ -1,0 +1,419 @@
+"""Tests of benchmarks/report.py on synthetic run folders with known answers."""
+
+import importlib.util
+import json
+import os
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rliable", reason="benchmark deps not installed: pip install -r benchmarks/requirements.txt")
+pytest.importorskip("matplotlib", reason="benchmark deps not installed: pip install -r benchmarks/requirements.txt")
+scipy_stats = pytest.importorskip("scipy.stats")
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_spec = importlib.util.spec_from_file_location("hier_report", os.path.join(ROOT, "benchmarks", "report.py"))
+report = importlib.util.module_from_spec(_spec)
+sys.modules["hier_report"] = report
+_spec.loader.exec_module(report)
+
+REPS = 200
+
+
+def write_run(
+    root,
+    name,
+    successes,
+    *,
+    env_id="PandaSlide-v3",
+    seed=0,
+    her=True,
+    per=False,
+    hier=False,
+    ise="none",
+    algo="sac",
+    config=None,
+    steps=None,
+    returns=None,
+    finished=True,
+):
+    d = os.path.join(str(root), name)
+    os.makedirs(d, exist_ok=True)
+    args = {
+        "env_id": env_id,
+        "seed": seed,
+        "total_timesteps": 1000 * len(successes),
+        "her": her,
+        "per": per,
+        "hier": hier,
+        "ise": ise,
+        "algo": algo,
+        "exp_name": f"{algo}_hier",
+    }
+    if config is not None:
+        args["config"] = config
+    with open(os.path.join(d, "args.json"), "w") as f:
+        json.dump(args, f)
+    steps = steps if steps is not None else [1000 * (i + 1) for i in range(len(successes))]
+    returns = returns if returns is not None else [-50.0 + 40.0 * s for s in successes]
+    with open(os.path.join(d, "eval.csv"), "w") as f:
+        f.write("global_step,success_rate,mean_return,mean_length\n")
+        for st, s, r in zip(steps, successes, returns):
+            f.write(f"{st},{s},{r},50.0\n")
+    if finished:
+        with open(os.path.join(d, "summary.json"), "w") as f:
+            json.dump({"done": True}, f)
+    return d
+
+
+def write_seeds(root, prefix, bests, lasts=None, **kw):
+    """One run per seed; each run's curve is [0, best, last] so best and last differ."""
+    lasts = lasts if lasts is not None else [b / 2 for b in bests]
+    for seed, (b, l) in enumerate(zip(bests, lasts)):
+        write_run(root, f"{prefix}/seed{seed}", [0.0, b, l], seed=seed, **kw)
+
+
+def summarize(root, **kw):
+    runs, notes = report.load_runs([str(root)])
+    kw.setdefault("reps", REPS)
+    return report.build_summary(runs, notes=notes, **kw)
+
+
+# ----------------------------------------------------------------------------- labels
+
+
+@pytest.mark.parametrize(
+    "her,per,hier,ise,expected",
+    [
+        (False, False, False, "none", "Baseline"),
+        (True, False, False, "none", "Baseline [HER]"),
+        (False, True, False, "none", "Baseline [PER]"),
+        (True, True, False, "none", "Baseline [HER & PER]"),
+        (False, False, True, "none", "HiER"),
+        (True, False, True, "none", "HiER [HER]"),
+        (False, True, True, "none", "HiER [PER]"),
+        (True, True, True, "none", "HiER [HER & PER]"),
+        (False, False, False, "self-paced", "ISE"),
+        (True, False, False, "predefined", "ISE [HER]"),
+        (False, True, False, "control", "ISE [PER]"),
+        (True, True, False, "control-adaptive", "ISE [HER & PER]"),
+        (False, False, True, "self-paced", "HiER+"),
+        (True, False, True, "self-paced", "HiER+ [HER]"),
+        (False, True, True, "predefined", "HiER+ [PER]"),
+        (True, True, True, "control", "HiER+ [HER & PER]"),
+    ],
+)
+def test_derive_label_paper_names(her, per, hier, ise, expected):
+    args = {"her": her, "per": per, "hier": hier, "ise": ise, "algo": "sac"}
+    assert report.derive_label(args) == expected
+    assert report.config_label(args) == expected
+
+
+def test_label_algo_prefix_config_override_and_string_flags():
+    assert report.derive_label({"her": True, "hier": True, "ise": "self-paced", "algo": "td3"}) == "TD3 HiER+ [HER]"
+    assert report.derive_label({"algo": "ddpg", "ise": "none"}) == "DDPG Baseline"
+    assert report.derive_label({"her": True}) == "Baseline [HER]"  # algo defaults to sac, ise to none
+    assert report.derive_label({"her": "True", "per": "false", "hier": "1", "ise": "None"}) == "HiER [HER]"
+    assert report.config_label({"config": "HiER+ [HER] (control)", "hier": False}) == "HiER+ [HER] (control)"
+    assert report.config_label({"config": "", "her": True}) == "Baseline [HER]"
+
+
+# ----------------------------------------------------------------------------- statistics
+
+
+def test_known_answers_best_protocol(tmp_path):
+    write_seeds(tmp_path, "a", [0.2, 0.4, 0.6, 0.8])
+    s = summarize(tmp_path)
+    e = s["envs"]["PandaSlide-v3"]["Baseline [HER]"]
+    x = np.array([0.2, 0.4, 0.6, 0.8])
+    assert e["n_runs"] == 4
+    assert e["iqm"]["point"] == pytest.approx(scipy_stats.trim_mean(x, 0.25))
+    assert e["iqm"]["point"] == pytest.approx(0.5)  # mean of the middle two values
+    assert e["mean"]["point"] == pytest.approx(0.5)
+    assert e["median"]["point"] == pytest.approx(0.5)
+    assert e["og"]["point"] == pytest.approx(np.mean(1 - x))
+    assert e["max"] == pytest.approx(0.8)
+    assert e["std"] == pytest.approx(np.std(x))
+    assert e["mean_last_success"] == pytest.approx(np.mean(x / 2))
+    assert e["mean_last_return"] == pytest.approx(np.mean(-50 + 40 * x / 2))
+
+
+def test_known_answers_asymmetric_and_last_metric(tmp_path):
+    bests = [0.0, 0.1, 0.2, 0.9]
+    lasts = [0.0, 0.05, 0.2, 0.3]
+    write_seeds(tmp_path, "a", bests, lasts)
+    e = summarize(tmp_path)["envs"]["PandaSlide-v3"]["Baseline [HER]"]
+    assert e["iqm"]["point"] == pytest.approx(0.15)  # trim one of four at each end: mean(0.1, 0.2)
+    assert e["mean"]["point"] == pytest.approx(0.3)
+    assert e["median"]["point"] == pytest.approx(0.15)  # median over runs, not rliable's median of task means
+    assert e["og"]["point"] == pytest.approx(0.7)
+    el = summarize(tmp_path, metric="last")["envs"]["PandaSlide-v3"]["Baseline [HER]"]
+    assert el["mean"]["point"] == pytest.approx(np.mean(lasts))
+    assert el["iqm"]["point"] == pytest.approx(scipy_stats.trim_mean(lasts, 0.25))
+    assert el["max"] == pytest.approx(0.3)
+
+
+def test_optimality_gap_clips_at_target():
+    scores = np.array([[1.0], [1.0], [0.5], [0.5]])
+    point = report.per_env_metric_fn(scores)
+    assert point[3] == pytest.approx(0.25)
+    assert report.per_env_metric_fn(np.array([[1.2], [0.8]]))[3] == pytest.approx(0.1)  # 1.2 clipped to 1.0
+
+
+def test_cis_contain_point_and_are_deterministic(tmp_path):
+    write_seeds(tmp_path, "a", [0.2, 0.4, 0.6, 0.8])
+    write_seeds(tmp_path, "b", [0.5, 0.55, 0.7, 0.9], hier=True)
+    s1 = summarize(tmp_path, seed=3)
+    s2 = summarize(tmp_path, seed=3)
+    for label, e in s1["envs"]["PandaSlide-v3"].items():
+        for k in report.METRIC_KEYS:
+            lo, hi = e[k]["ci"]
+            assert lo <= e[k]["point"] <= hi, (label, k)
+            assert 0.0 <= lo <= hi <= 1.0
+            assert e[k]["ci"] == s2["envs"]["PandaSlide-v3"][label][k]["ci"]
+        assert e["iqm"]["ci"][0] < e["iqm"]["ci"][1]  # non-degenerate with 4 distinct values
+    for label, a in s1["aggregate"].items():
+        for k in report.METRIC_KEYS:
+            assert a[k]["ci"][0] <= a[k]["point"] <= a[k]["ci"][1]
+
+
+def test_grouping_across_seeds_and_envs(tmp_path):
+    for env in ("PandaPush-v3", "PandaSlide-v3"):
+        write_seeds(tmp_path, f"{env}/base", [0.1, 0.2, 0.3], env_id=env)
+        write_seeds(tmp_path, f"{env}/hier", [0.6, 0.7, 0.8], env_id=env, hier=True)
+    write_seeds(tmp_path, "td3", [0.4, 0.5], env_id="PandaPush-v3", algo="td3", hier=True, ise="self-paced")
+    s = summarize(tmp_path)
+    assert s["envs_order"] == ["PandaPush-v3", "PandaSlide-v3"]
+    assert s["configs_order"] == ["Baseline [HER]", "HiER [HER]", "TD3 HiER+ [HER]"]
+    push = s["envs"]["PandaPush-v3"]
+    assert push["Baseline [HER]"]["n_runs"] == 3 and push["Baseline [HER]"]["seeds"] == [0, 1, 2]
+    assert push["Baseline [HER]"]["budget"] == 3000
+    assert push["TD3 HiER+ [HER]"]["n_runs"] == 2
+    assert "TD3 HiER+ [HER]" not in s["envs"]["PandaSlide-v3"]
+    agg = s["aggregate"]["HiER [HER]"]
+    assert agg["n_envs"] == 2 and agg["runs_per_env"] == 3
+    assert agg["mean"]["point"] == pytest.approx(0.7)
+    assert agg["iqm"]["point"] == pytest.approx(scipy_stats.trim_mean([0.6, 0.7, 0.8] * 2, 0.25))
+    assert s["aggregate"]["TD3 HiER+ [HER]"]["n_envs"] == 1
+    # default pairs: every config vs the Baseline with the same algo and components (none for TD3 here)
+    pairs = [(p["x"], p["y"]) for p in s["probability_of_improvement"]]
+    assert pairs == [("HiER [HER]", "Baseline [HER]")]
+    assert s["probability_of_improvement"][0]["point"] == pytest.approx(1.0)
+    assert s["probability_of_improvement"][0]["envs"] == ["PandaPush-v3", "PandaSlide-v3"]
+
+
+def test_aggregate_median_is_median_of_env_means(tmp_path):
+    for env, vals in (("A-v0", [0.1, 0.3]), ("B-v0", [0.5, 0.5]), ("C-v0", [0.9, 1.0])):
+        write_seeds(tmp_path, env, vals, env_id=env)
+    a = summarize(tmp_path)["aggregate"]["Baseline [HER]"]
+    assert a["median"]["point"] == pytest.approx(0.5)  # env means 0.2, 0.5, 0.95
+    assert a["mean"]["point"] == pytest.approx(np.mean([0.2, 0.5, 0.95]))
+    assert a["og"]["point"] == pytest.approx(1 - np.mean([0.1, 0.3, 0.5, 0.5, 0.9, 1.0]))
+
+
+def test_probability_of_improvement_values_and_custom_pairs(tmp_path):
+    write_seeds(tmp_path, "y", [0.1, 0.2, 0.3])
+    write_seeds(tmp_path, "x", [0.15, 0.25, 0.35], hier=True, ise="self-paced")
+    s = summarize(tmp_path, pairs=[("HiER+ [HER]", "Baseline [HER]"), ("Baseline [HER]", "Baseline [HER]")])
+    p1, p2 = s["probability_of_improvement"]
+    # P(X > Y) = U / (n_x n_y): pairs (x>y) = 3 + 2 + 1 = 6 of 9
+    assert p1["point"] == pytest.approx(6 / 9)
+    assert p1["ci"][0] <= p1["point"] <= p1["ci"][1]
+    assert p2["point"] == pytest.approx(0.5)  # identical scores
+    s2 = summarize(tmp_path, pairs=[("HiER [PER]", "Baseline [HER]")])
+    assert s2["probability_of_improvement"] == []
+    assert any("no runs for HiER [PER]" in n for n in s2["notes"])
+
+
+def test_single_seed_per_config_degenerate_cis(tmp_path):
+    write_run(tmp_path, "b", [0.1, 0.4, 0.3])
+    write_run(tmp_path, "h", [0.2, 0.7, 0.6], hier=True)
+    s = summarize(tmp_path)
+    e = s["envs"]["PandaSlide-v3"]["HiER [HER]"]
+    assert e["n_runs"] == 1
+    for k in report.METRIC_KEYS:
+        assert e[k]["ci"][0] == pytest.approx(e[k]["point"]) and e[k]["ci"][1] == pytest.approx(e[k]["point"])
+    assert e["iqm"]["point"] == pytest.approx(0.7)
+    assert e["std"] == 0.0
+    assert s["probability_of_improvement"][0]["point"] == pytest.approx(1.0)
+
+
+def test_single_config_single_run_cli_with_plots(tmp_path):
+    res = tmp_path / "results"
+    write_run(res, "only", [0.1, 0.4, 0.3], her=False, hier=True)
+    out = tmp_path / "o"
+    assert report.main([str(res), "--out", str(out), "--reps", "20"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["configs_order"] == ["HiER"] and s["probability_of_improvement"] == []
+    for name in ("curves_PandaSlide-v3.png", "aggregate_intervals.png", "performance_profile.png"):
+        assert (out / name).stat().st_size > 1000
+    assert "No pairs to compare" in (out / "report.md").read_text()
+
+
+def test_unfinished_and_short_runs_are_used_and_flagged(tmp_path):
+    write_run(tmp_path, "s0", [0.1, 0.5, 0.4, 0.6], seed=0)
+    write_run(tmp_path, "s1", [0.2, 0.9], seed=1, finished=False)  # fewer evals, still running
+    os.makedirs(tmp_path / "empty_run")
+    (tmp_path / "empty_run" / "args.json").write_text(json.dumps({"env_id": "PandaSlide-v3", "seed": 5}))
+    (tmp_path / "empty_run" / "eval.csv").write_text("global_step,success_rate,mean_return,mean_length\n")
+    s = summarize(tmp_path)
+    e = s["envs"]["PandaSlide-v3"]["Baseline [HER]"]
+    assert e["n_runs"] == 2 and e["n_unfinished"] == 1 and e["n_short"] == 1
+    assert e["max_evals"] == 4 and e["budget"] == 4000
+    assert e["mean"]["point"] == pytest.approx((0.6 + 0.9) / 2)  # the unfinished run's best counts
+    assert [r["finished"] for r in e["runs"]] == [True, False]
+    assert any("seed 1: unfinished" in n for n in s["notes"])
+    assert any("no evaluation rows" in n for n in s["notes"])
+    md = report.render_markdown(s)
+    assert "2 (1 unfinished, 1 short)" in md
+
+
+def test_eval_csv_partial_row_skipped_and_unsorted_rows(tmp_path):
+    d = write_run(tmp_path, "r", [0.1])
+    with open(os.path.join(d, "eval.csv"), "w") as f:
+        f.write("global_step,success_rate,mean_return,mean_length\n3000,0.3,-30,50\n1000,0.1,-45,50\n2000,0.5,-20,50\n4000,")
+    runs, _ = report.load_runs([str(tmp_path)])
+    (run,) = runs
+    assert run.steps.tolist() == [1000, 2000, 3000]
+    assert run.best_success == 0.5 and run.last_success == 0.3 and run.last_return == -30
+
+
+def test_learning_curve_interpolates_without_extrapolating(tmp_path):
+    write_run(tmp_path, "a", [0.0, 1.0], steps=[0, 100], seed=0)
+    write_run(tmp_path, "b", [0.5], steps=[50], seed=1)
+    write_run(tmp_path, "c", [0.2, 0.4], steps=[0, 200], seed=2)
+    runs, _ = report.load_runs([str(tmp_path)])
+    grid = report.curve_grid(runs)
+    assert grid.tolist() == [0, 50, 100, 200]
+    mean, lo, hi, count = report.learning_curve(sorted(runs, key=lambda r: r.seed), grid, reps=100, seed=0)
+    assert count.tolist() == [2, 3, 2, 1]
+    assert mean[0] == pytest.approx((0.0 + 0.2) / 2)
+    assert mean[1] == pytest.approx((0.5 + 0.5 + 0.25) / 3)
+    assert mean[2] == pytest.approx((1.0 + 0.3) / 2)
+    assert mean[3] == pytest.approx(0.4) and lo[3] == pytest.approx(0.4) and hi[3] == pytest.approx(0.4)
+    assert np.all(lo <= mean + 1e-12) and np.all(mean <= hi + 1e-12)
+
+
+# ----------------------------------------------------------------------------- CLI, files, README
+
+
+def _populate(root):
+    for env in ("PandaPush-v3", "PandaSlide-v3"):
+        write_seeds(root, f"{env}/base", [0.2, 0.4, 0.6, 0.8], env_id=env)
+        write_seeds(root, f"{env}/hierp", [0.7, 0.8, 0.85, 0.9], env_id=env, hier=True, ise="self-paced")
+
+
+def test_cli_writes_report_summary_and_pngs(tmp_path, capsys):
+    res = tmp_path / "results"
+    _populate(res)
+    out = tmp_path / "report"
+    rc = report.main([str(res), "--out", str(out), "--reps", str(REPS), "--seed", "1"])
+    assert rc == 0
+    names = set(os.listdir(out))
+    expected_png = {
+        "curves_PandaPush-v3.png",
+        "curves_PandaSlide-v3.png",
+        "aggregate_intervals.png",
+        "performance_profile.png",
+        "probability_of_improvement.png",
+    }
+    assert expected_png | {"report.md", "summary.json"} <= names
+    for name in expected_png:
+        data = (out / name).read_bytes()
+        assert len(data) > 1000 and data[:8] == b"\x89PNG\r\n\x1a\n"
+    s = json.loads((out / "summary.json").read_text())
+    assert s["protocol"]["metric"] == "best" and s["protocol"]["reps"] == REPS and s["protocol"]["seed"] == 1
+    assert s["envs"]["PandaPush-v3"]["Baseline [HER]"]["mean"]["point"] == pytest.approx(0.5)
+    assert s["probability_of_improvement"][0]["x"] == "HiER+ [HER]"
+    prof = s["performance_profile"]["profiles"]["Baseline [HER]"]["point"]
+    assert prof[0] == pytest.approx(1.0) and prof[-1] == pytest.approx(0.0)
+    md = (out / "report.md").read_text()
+    assert "## PandaPush-v3" in md and "## Aggregate across envs" in md and "## Probability of improvement" in md
+    assert "| HiER+ [HER] | 4 | 3,000 | " in md
+    assert "![PandaPush-v3 learning curves](curves_PandaPush-v3.png)" in md
+    assert "report:" in capsys.readouterr().out
+
+
+def test_readme_block_replaced_rest_byte_identical(tmp_path):
+    res = tmp_path / "results"
+    _populate(res)
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    before = "# Título\r\n\r\nintro ✓ text\r\n<!-- results:start -->\r\nold table\r\n".encode()
+    after = "<!-- results:end -->\r\n\r\ntrailing  text without newline".encode()
+    readme = docs / "README.md"
+    readme.write_bytes(before + after)
+    out = tmp_path / "out" / "rep"
+    rc = report.main([str(res), "--out", str(out), "--reps", "50", "--readme", str(readme)])
+    assert rc == 0
+    data = readme.read_bytes()
+    start, end = b"<!-- results:start -->", b"<!-- results:end -->"
+    assert data.startswith(before[: before.index(start) + len(start)])
+    assert data.endswith(after)
+    block = data[data.index(start) + len(start) : data.index(end)].decode()
+    assert "old table" not in block
+    assert "### PandaSlide-v3" in block and "HiER+ [HER]" in block
+    assert "](../out/rep/curves_PandaSlide-v3.png)" in block  # image links relative to the README
+    assert "\n" not in block.replace("\r\n", "")  # README's CRLF line endings kept
+    # running again is idempotent
+    report.main([str(res), "--out", str(out), "--reps", "50", "--readme", str(readme)])
+    assert readme.read_bytes() == data
+
+
+def test_replace_between_markers_unit():
+    text = "a\n<!-- results:start -->\nx\n<!-- results:end -->\nb"
+    assert report.replace_between_markers(text, "NEW\n") == "a\n<!-- results:start -->\nNEW\n<!-- results:end -->\nb"
+    with pytest.raises(report.ReportError):
+        report.replace_between_markers("<!-- results:end --> <!-- results:start -->", "x")
+    with pytest.raises(report.ReportError):
+        report.replace_between_markers(text + text, "x")
+
+
+def test_readme_missing_marker_errors_and_changes_nothing(tmp_path, capsys):
+    res = tmp_path / "results"
+    _populate(res)
+    readme = tmp_path / "README.md"
+    readme.write_text("# README\n<!-- results:start -->\nno end marker\n")
+    out = tmp_path / "out"
+    rc = report.main([str(res), "--out", str(out), "--reps", "50", "--readme", str(readme)])
+    assert rc == 2
+    assert "results:end" in capsys.readouterr().err
+    assert readme.read_text() == "# README\n<!-- results:start -->\nno end marker\n"
+    assert not out.exists()
+
+
+def test_empty_and_missing_dirs_error(tmp_path, capsys):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "stray.txt").write_text("not a run")
+    assert report.main([str(empty), "--out", str(tmp_path / "o1")]) == 2
+    assert "no runs found" in capsys.readouterr().err
+    assert report.main([str(tmp_path / "nope"), "--out", str(tmp_path / "o2")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert not (tmp_path / "o1").exists()
+
+
+def test_cli_subprocess_smoke(tmp_path):
+    import subprocess
+
+    res = tmp_path / "results"
+    write_seeds(res, "b", [0.3, 0.5])
+    out = tmp_path / "o"
+    proc = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "benchmarks", "report.py"), str(res), "--out", str(out), "--reps", "20",
+         "--metric", "last", "--no-plots", "--pair", "HiER vs Baseline [HER]"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["protocol"]["metric"] == "last"
+    assert s["envs"]["PandaSlide-v3"]["Baseline [HER]"]["mean"]["point"] == pytest.approx(0.2)
+    assert not any(n.endswith(".png") for n in os.listdir(out))
+    bad = subprocess.run(
+        [sys.executable, os.path.join(ROOT, "benchmarks", "report.py"), str(res), "--pair", "no-separator"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert bad.returncode == 2 and "--pair expects" in bad.stderr

@@ -1,0 +1,350 @@
+"""benchmarks/run.py: config labels, presets, commands, resume logic and the worker pool (on fake scripts)."""
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+import run  # noqa: E402
+
+PAPER_FLAGS = {
+    "Baseline": "--no-her --no-per --no-hier --ise none",
+    "Baseline [HER]": "--her --no-per --no-hier --ise none",
+    "Baseline [PER]": "--no-her --per --no-hier --ise none",
+    "Baseline [HER & PER]": "--her --per --no-hier --ise none",
+    "HiER": "--no-her --no-per --hier --ise none",
+    "HiER [HER]": "--her --no-per --hier --ise none",
+    "HiER [PER]": "--no-her --per --hier --ise none",
+    "HiER [HER & PER]": "--her --per --hier --ise none",
+    "ISE": "--no-her --no-per --no-hier --ise self-paced",
+    "ISE [HER]": "--her --no-per --no-hier --ise self-paced",
+    "ISE [PER]": "--no-her --per --no-hier --ise self-paced",
+    "ISE [HER & PER]": "--her --per --no-hier --ise self-paced",
+    "HiER+": "--no-her --no-per --hier --ise self-paced",
+    "HiER+ [HER]": "--her --no-per --hier --ise self-paced",
+    "HiER+ [PER]": "--no-her --per --hier --ise self-paced",
+    "HiER+ [HER & PER]": "--her --per --hier --ise self-paced",
+}
+
+
+@pytest.mark.parametrize("label", sorted(PAPER_FLAGS))
+def test_paper_labels_give_exact_flags(label):
+    cfg = run.parse_config(label)
+    assert cfg.flags == PAPER_FLAGS[label].split()
+    assert cfg.label == label  # the paper's names are already canonical
+
+
+def test_all16_is_the_paper_table():
+    assert run.ALL16 == list(PAPER_FLAGS)
+    assert len({run.parse_config(c).slug for c in run.ALL16}) == 16
+
+
+@pytest.mark.parametrize("label,canonical", [
+    ("hier+ [per & her]", "HiER+ [HER & PER]"),
+    ("  HiER+[HER&PER] ", "HiER+ [HER & PER]"),
+    ("BASELINE [her, per]", "Baseline [HER & PER]"),
+    ("HiER [lambda=predefined]", "HiER"),
+    ("HiER [lambda=fix -20]", "HiER [lambda=fix]"),
+    ("HiER [lambda=FIX -30.0]", "HiER [lambda=fix -30]"),
+    ("HiER+ [HER] [xi=fix 0.5]", "HiER+ [HER]"),
+    ("HiER+ [HER] [xi=fix]", "HiER+ [HER]"),
+    ("HiER+ [HER & PER] [xi=fix 0.5]", "HiER+ [HER & PER] [xi=fix]"),
+    ("HiER+ [HER & PER] [xi=prioritized]", "HiER+ [HER & PER]"),
+    ("HiER+ [HER] [ise=self-paced]", "HiER+ [HER]"),
+    ("HiER [hier-ama-m=0] [lambda=ama]", "HiER [lambda=ama, hier-ama-m=0]"),
+    ("HiER+ [HER] [ise=control, xi=fix 0.25, lambda=ama]", "HiER+ [HER] [lambda=ama, xi=fix 0.25, ise=control]"),
+])
+def test_labels_are_canonicalised(label, canonical):
+    cfg = run.parse_config(label)
+    assert cfg.label == canonical
+    assert run.parse_config(canonical) == cfg
+
+
+@pytest.mark.parametrize("label,tail", [
+    ("HiER [lambda=ama]", "--hier-lambda-mode ama"),
+    ("HiER [lambda=ama, hier-ama-m=0]", "--hier-lambda-mode ama --hier-ama-m 0"),
+    ("HiER [lambda=fix]", "--hier-lambda-mode fix"),
+    ("HiER [lambda=fix -30]", "--hier-lambda-mode fix --hier-lambda-fix=-30"),
+    ("HiER+ [HER] [xi=fix 0.25]", "--hier-xi-mode fix --hier-xi 0.25"),
+    ("HiER+ [HER] [xi=prioritized]", "--hier-xi-mode prioritized"),
+    ("HiER [HER & PER] [xi=fix]", "--hier-xi-mode fix"),
+    ("HiER [autotune=true]", "--autotune"),
+    ("HiER [her-strategy=future, her-k=8]", "--her-k 8 --her-strategy future"),
+])
+def test_ablation_labels(label, tail):
+    flags = run.parse_config(label).flags
+    assert flags[5:] == tail.split()
+    assert flags[:2] == ["--no-her", "--no-per"] or "HER" in label
+
+
+def test_ise_option_sets_the_mode():
+    assert run.parse_config("HiER+ [HER] [ise=control]").flags == "--her --no-per --hier --ise control".split()
+    assert run.parse_config("ISE [ise=control-adaptive]").flags[-2:] == ["--ise", "control-adaptive"]
+    assert run.parse_config("HiER+ [HER] [ise=control]").slug == "hierplus_her_ise-control"
+    assert run.parse_config("HiER+ [HER] [xi=fix 0.25]").slug == "hierplus_her_xi-fix-0.25"
+
+
+@pytest.mark.parametrize("label", [
+    "Foo", "HiER++", "HiER [HER", "Baseline []", "Baseline [HER & HER]", "Baseline [HER] [PER]", "Baseline [DQN]",
+    "Baseline [lambda=ama]", "ISE [xi=fix]", "HiER [ise=control]", "Baseline [ise=control]", "ISE [ise=bogus]",
+    "HiER [lambda=ama -5]", "HiER [lambda=bogus]", "HiER [xi=fix 2]", "HiER [xi=fix abc]", "HiER [HER, lambda=ama]",
+    "HiER [lambda=ama] [lambda=fix]", "HiER [her=1]", "HiER [no-her=true]", "HiER [env-id=X]", "HiER [seed=3]",
+    "HiER [Bad_Key=1]", "HiER [hier-ama-m=]", "HiER [hier-ama-m=1 2]",
+])
+def test_bad_labels_are_rejected(label):
+    with pytest.raises(ValueError):
+        run.parse_config(label)
+
+
+def test_every_preset_label_parses_and_slugs_are_safe():
+    for pre in run.PRESETS.values():
+        for label in pre["configs"]:
+            slug = run.parse_config(label).slug
+            assert slug and all(ch.isalnum() or ch in "._-" for ch in slug), slug
+
+
+PRESET_COUNTS = {"table3": 90, "table4": 480, "table6": 120, "table7": 80, "table8": 160, "table9": 120,
+                 "fig13-14": 40, "fig15": 40, "smoke": 2}
+
+
+@pytest.mark.parametrize("name", sorted(PRESET_COUNTS))
+def test_presets_expand_to_the_paper_grids(name, tmp_path):
+    _, args = run.parse_args(["--preset", name, "--results", str(tmp_path)])
+    runs = run.grid_from_args(args)
+    assert len(runs) == PRESET_COUNTS[name]
+    assert len({r.name for r in runs}) == len(runs)
+    if name != "smoke":
+        assert {r.seed for r in runs} == set(range(1, 11))
+        for r in runs:
+            c = r.command
+            assert c[c.index("--total-timesteps") + 1] == "500000"
+            assert c[c.index("--eval-freq") + 1] == "10000" and c[c.index("--eval-episodes") + 1] == "100"
+
+
+def test_preset_contents(tmp_path):
+    pre = run.PRESETS
+    assert pre["table4"]["env_ids"] == ["PandaPush-v3", "PandaSlide-v3", "PandaPickAndPlace-v3"]
+    assert pre["table3"]["configs"] == ["Baseline [HER]", "HiER [HER]", "HiER+ [HER]"]
+    assert pre["table6"]["env_ids"] == ["FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4"]
+    assert pre["table6"]["configs"] == pre["table7"]["configs"] == ["Baseline", "Baseline [HER]", "HiER", "HiER [HER]"]
+    assert pre["table7"]["env_ids"] == ["PointMaze-Wall-v3", "PointMaze-S-v3"]
+    assert pre["table9"]["scripts"] == ["td3_hier.py", "ddpg_hier.py"]
+    t8 = {run.parse_config(c) for c in pre["table8"]["configs"]}
+    assert {(c.her, c.hier, c.flags[4]) for c in t8} == {
+        (her, hier, m) for her in (False, True) for hier in (False, True) for m in run.ISE_MODES}
+    assert not any(c.per for c in t8)
+    smoke = run.grid_from_args(run.parse_args(["--preset", "smoke", "--results", str(tmp_path)])[1])
+    assert {r.env_id for r in smoke} == {"PandaPush-v3"} and {r.seed for r in smoke} == {1}
+    assert smoke[0].command[smoke[0].command.index("--total-timesteps") + 1] == "2000"
+
+
+def test_cli_overrides_the_preset_and_orders_seed_major(tmp_path):
+    _, args = run.parse_args(["--preset", "table4", "--results", str(tmp_path), "--seeds", "3", "4",
+                              "--total-timesteps", "5e3", "--env-ids", "PandaSlide-v3"])
+    runs = run.grid_from_args(args)
+    assert len(runs) == 32
+    assert [r.seed for r in runs] == [3] * 16 + [4] * 16
+    assert all(r.command[r.command.index("--total-timesteps") + 1] == "5000" for r in runs)
+
+
+def test_extra_may_not_set_runner_flags(tmp_path):
+    for extra in ["--seed 3", "--runs-dir x", "--no-her", "--total-timesteps=10", "--resume x"]:
+        with pytest.raises(SystemExit):
+            run.main(["--preset", "smoke", "--results", str(tmp_path), "--dry-run", "--extra", extra])
+
+
+def test_print_commands_parse_back_to_the_argv(tmp_path, capsys):
+    results = tmp_path / "res"
+    rc = run.main(["--env-ids", "PandaSlide-v3", "--configs", "HiER+ [HER]", "Baseline", "--seeds", "7",
+                   "--total-timesteps", "3000", "--eval-freq", "1000", "--eval-episodes", "5",
+                   "--checkpoint-freq", "1000", "--results", str(results), "--python", "/usr/bin/python3",
+                   "--extra", "--learning-starts 500 --buffer-size '100 000'", "--print-commands"])
+    assert rc == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2
+    name = "sac_hier__PandaSlide-v3__hierplus_her__s7"
+    assert shlex.split(lines[0]) == [
+        "env", "OMP_NUM_THREADS=1", "MKL_NUM_THREADS=1", "/usr/bin/python3", os.path.join(ROOT, "sac_hier.py"),
+        "--env-id", "PandaSlide-v3", "--seed", "7", "--total-timesteps", "3000", "--eval-freq", "1000",
+        "--eval-episodes", "5", "--her", "--no-per", "--hier", "--ise", "self-paced", "--checkpoint-freq", "1000",
+        "--runs-dir", str(results), "--run-name", name, "--threads", "1",
+        "--learning-starts", "500", "--buffer-size", "100 000"]
+    assert shlex.split(lines[1])[15:19] == ["--no-her", "--no-per", "--no-hier", "--ise"]
+    saved = json.load(open(results / name / "config.json"))
+    assert saved["config"] == "HiER+ [HER]" and saved["script"] == "sac_hier.py" and saved["seed"] == 7
+    assert saved["command"] == shlex.split(lines[0])[3:]
+
+    # a finished run is left out, a checkpointed one resumes
+    (results / name / "summary.json").write_text("{}")
+    other = results / "sac_hier__PandaSlide-v3__baseline__s7"
+    (other / "checkpoint.pt").write_text("x")
+    run.main(["--env-ids", "PandaSlide-v3", "--configs", "HiER+ [HER]", "Baseline", "--seeds", "7",
+              "--total-timesteps", "3000", "--eval-freq", "1000", "--eval-episodes", "5", "--checkpoint-freq",
+              "1000", "--results", str(results), "--python", "/usr/bin/python3",
+              "--extra", "--learning-starts 500 --buffer-size '100 000'", "--print-commands"])
+    captured = capsys.readouterr()
+    lines = captured.out.splitlines()
+    assert len(lines) == 1 and shlex.split(lines[0])[-2:] == ["--resume", str(other / "checkpoint.pt")]
+    assert captured.err == ""  # same command as before: no warning
+
+
+def test_relative_results_become_absolute(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    run.main(["--preset", "smoke", "--results", "rel", "--print-commands", "--dry-run"])
+    for line in capsys.readouterr().out.splitlines():
+        argv = shlex.split(line)
+        assert os.path.isabs(argv[3]) and os.path.isabs(argv[4])
+        assert argv[argv.index("--runs-dir") + 1] == str(tmp_path / "rel")
+    assert not (tmp_path / "rel").exists()  # --dry-run writes nothing
+
+
+def test_skip_resume_fresh_states(tmp_path, capsys):
+    argv = ["--env-ids", "PandaPush-v3", "--configs", "Baseline", "--seeds", "1", "2", "3", "4",
+            "--results", str(tmp_path)]
+    runs = run.grid_from_args(run.parse_args(argv)[1])
+    done, resume, partial, untouched = runs
+    os.makedirs(done.run_dir)
+    for f in ("summary.json", "checkpoint.pt", "eval.csv"):
+        open(os.path.join(done.run_dir, f), "w").close()
+    os.makedirs(resume.run_dir)
+    for f in ("checkpoint.pt", "eval.csv"):
+        open(os.path.join(resume.run_dir, f), "w").close()
+    os.makedirs(partial.run_dir)
+    open(os.path.join(partial.run_dir, "eval.csv"), "w").close()
+    assert [r.state() for r in runs] == ["done", "resume", "fresh", "fresh"]
+    assert resume.argv("resume")[-2:] == ["--resume", os.path.join(resume.run_dir, "checkpoint.pt")]
+    assert "--resume" not in partial.argv("fresh")
+
+    assert run.main(argv + ["--dry-run"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split() == ["skip", done.name]
+    assert out[1].split()[:2] == ["resume", resume.name]
+    assert out[2].split() == ["run", partial.name] and out[3].split() == ["run", untouched.name]
+    assert "4 runs: 2 to run, 1 to resume, 1 finished" in out[4]
+    assert not os.path.exists(untouched.run_dir)
+
+
+FAKE = textwrap.dedent("""
+    import json, os, sys, time
+    argv = sys.argv[1:]
+    get = lambda f: argv[argv.index(f) + 1] if f in argv else None
+    run_dir = os.path.join(get("--runs-dir"), get("--run-name"))
+    os.makedirs(run_dir, exist_ok=True)
+    print("fake run", get("--seed"), flush=True)
+    with open(os.path.join(run_dir, "eval.csv"), "w") as f:
+        f.write("global_step,success_rate,mean_return,mean_length\\n100,0.5,-30.0,50.0\\n")
+    time.sleep(0.3)
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+        json.dump({"best_success_rate": 0.5, "argv": argv, "omp": os.environ.get("OMP_NUM_THREADS"),
+                   "mkl": os.environ.get("MKL_NUM_THREADS")}, f)
+""")
+FAIL = "import sys\nprint('something broke: line A')\nprint('Traceback: boom', file=sys.stderr)\nsys.exit(3)\n"
+
+
+def test_worker_pool_on_fake_scripts(tmp_path, capsys):
+    (tmp_path / "good.py").write_text(FAKE)
+    (tmp_path / "bad.py").write_text(FAIL)
+    results = tmp_path / "res"
+    argv = ["--scripts", "good.py", "bad.py", "--script-dir", str(tmp_path), "--env-ids", "E-v0",
+            "--configs", "Baseline [HER]", "HiER+ [HER]", "--seeds", "1", "2", "--total-timesteps", "100",
+            "--eval-freq", "100", "--eval-episodes", "1", "--workers", "2", "--results", str(results)]
+    t0 = time.time()
+    assert run.main(argv) == 1
+    assert time.time() - t0 < 20
+    out = capsys.readouterr().out
+    good = sorted(p.name for p in results.iterdir() if p.name.startswith("good__"))
+    assert good == ["good__E-v0__baseline_her__s1", "good__E-v0__baseline_her__s2",
+                    "good__E-v0__hierplus_her__s1", "good__E-v0__hierplus_her__s2"]
+    for name in good:
+        summary = json.load(open(results / name / "summary.json"))
+        assert summary["omp"] == "1" and summary["mkl"] == "1"
+        argv_seen = summary["argv"]
+        assert argv_seen[argv_seen.index("--run-name") + 1] == name and "--threads" in argv_seen
+        assert "--resume" not in argv_seen
+        assert (results / name / "stdout.log").read_text().startswith("fake run")
+        cfg = json.load(open(results / name / "config.json"))
+        assert cfg["config"] in ("Baseline [HER]", "HiER+ [HER]") and cfg["script"] == "good.py"
+        assert cfg["command"][1] == str(tmp_path / "good.py")
+    assert out.count("] done   good__") == 4 and "best success 0.50" in out
+    assert out.count("] FAILED bad__") == 4
+    assert "4 finished, 4 failed, 0 skipped" in out
+    assert out.count("exit code 3; last lines of") == 4 and "Traceback: boom" in out
+    assert "something broke: line A" in out
+
+    # second pass: the finished runs are skipped, a checkpointed one resumes, the failed ones run again
+    ckpt = results / "good__E-v0__hierplus_her__s2" / "checkpoint.pt"
+    os.remove(results / "good__E-v0__hierplus_her__s2" / "summary.json")
+    ckpt.write_text("x")
+    (tmp_path / "bad.py").write_text(FAKE)
+    assert run.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "8 runs in" in out and "4 to run, 1 to resume, 3 finished (skipped)" in out
+    assert "5 finished, 0 failed, 3 skipped" in out
+    summary = json.load(open(ckpt.parent / "summary.json"))
+    assert summary["argv"][-2:] == ["--resume", str(ckpt)]
+    log = (ckpt.parent / "stdout.log").read_text()
+    assert log.startswith("fake run") and "resumed from" in log and log.count("fake run") == 2
+
+
+def test_exit_zero_without_summary_is_a_failure(tmp_path, capsys):
+    (tmp_path / "nosummary.py").write_text("print('ok')\n")
+    rc = run.main(["--scripts", "nosummary.py", "--script-dir", str(tmp_path), "--env-ids", "E-v0",
+                   "--configs", "Baseline", "--seeds", "1", "--results", str(tmp_path / "res")])
+    assert rc == 1 and "no summary.json" in capsys.readouterr().out
+
+
+def test_missing_script_is_an_error(tmp_path):
+    with pytest.raises(SystemExit):
+        run.main(["--scripts", "nope.py", "--script-dir", str(tmp_path), "--env-ids", "E-v0", "--configs",
+                  "Baseline", "--results", str(tmp_path / "res")])
+
+
+SLOW = textwrap.dedent("""
+    import os, signal, sys, time
+    argv = sys.argv[1:]
+    run_dir = os.path.join(argv[argv.index("--runs-dir") + 1], argv[argv.index("--run-name") + 1])
+    def on_term(signum, frame):
+        open(os.path.join(run_dir, "checkpoint.pt"), "w").write("saved")
+        sys.exit(0)
+    signal.signal(signal.SIGTERM, on_term)
+    open(os.path.join(run_dir, "started"), "w").close()
+    time.sleep(60)
+""")
+
+
+def test_ctrl_c_terminates_children_which_checkpoint(tmp_path):
+    (tmp_path / "slow.py").write_text(SLOW)
+    results = tmp_path / "res"
+    cmd = [sys.executable, os.path.join(ROOT, "benchmarks", "run.py"), "--scripts", "slow.py", "--script-dir",
+           str(tmp_path), "--env-ids", "E-v0", "--configs", "Baseline", "HiER", "ISE", "--seeds", "1",
+           "--workers", "2", "--results", str(results), "--term-timeout", "10"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    started = [results / f"slow__E-v0__{c}__s1" / "started" for c in ("baseline", "hier")]
+    deadline = time.time() + 20
+    while not all(p.exists() for p in started) and time.time() < deadline:
+        time.sleep(0.05)
+    assert all(p.exists() for p in started)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 130, (out, err)
+    assert "sending SIGTERM to 2 running run(s)" in err
+    for p in started:
+        assert (p.parent / "checkpoint.pt").read_text() == "saved"
+    assert not (results / "slow__E-v0__ise__s1").exists()  # the queued run never started
+    # the rerun resumes the checkpointed runs
+    dry = subprocess.run(cmd + ["--dry-run"], capture_output=True, text=True, timeout=30)
+    assert "3 runs: 1 to run, 2 to resume, 0 finished" in dry.stdout
+
+
+def test_list_presets(capsys):
+    assert run.main(["--list-presets"]) == 0
+    out = capsys.readouterr().out
+    for name, n in PRESET_COUNTS.items():
+        assert f"{name:9s} {n:4d} runs" in out

@@ -1,0 +1,93 @@
+"""Smoke tests: the real scripts on the real envs of each family, with tiny budgets, as subprocesses."""
+import json
+import os
+
+import pytest
+
+from conftest import TINY, read_eval, run_script
+
+FAMILIES = ["PandaSlide-v3", "FetchSlide-v4", "PointMaze-S-v3"]
+ISE_MODES = ["predefined", "self-paced", "control", "control-adaptive"]
+TB_TAGS = ["eval/success_rate", "eval/mean_return", "charts/episodic_return", "charts/success_rate", "charts/SPS",
+           "losses/qf_loss", "losses/actor_loss", "hier/lambda", "hier/xi", "hier/buffer_size", "ise/c", "per/beta"]
+
+
+def tb_tags(run_dir):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(run_dir)
+    acc.Reload()
+    return set(acc.Tags()["scalars"])
+
+
+@pytest.mark.parametrize("env_id", FAMILIES)
+def test_headline_short_budget(agent, env_id, tmp_path):
+    """The issue's short-budget headline command: HiER+ [HER] writes three eval rows, args.json, TB, summary."""
+    args = ["--env-id", env_id, "--hier", "--ise", "self-paced", "--total-timesteps", "3000",
+            "--learning-starts", "500", "--eval-freq", "1000", "--eval-episodes", "5"]
+    proc, run_dir = run_script(agent, args, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = read_eval(run_dir)
+    assert rows[0] == ["global_step", "success_rate", "mean_return", "mean_length"]
+    assert [int(r[0]) for r in rows[1:]] == [1000, 2000, 3000]
+    for r in rows[1:]:
+        assert 0.0 <= float(r[1]) <= 1.0 and float(r[2]) <= 0.0 and 1 <= float(r[3]) <= (500 if "Maze" in env_id else 50)
+    saved = json.load(open(os.path.join(run_dir, "args.json")))
+    assert saved["env_id"] == env_id and saved["hier"] and saved["her"] and saved["ise"] == "self-paced"
+    horizon = 500 if "Maze" in env_id else 50
+    assert saved["horizon"] == horizon and saved["hier_lambda_start"] == -horizon  # resolved defaults are recorded
+    assert saved["gamma"] == (1.0 if "Maze" in env_id else 0.95)
+    assert saved["hier_xi_mode"] == "fix" and saved["ise_delta"] == 0.05
+    summary = json.load(open(os.path.join(run_dir, "summary.json")))
+    assert summary["global_step"] == 3000 and summary["sps"] > 0
+    assert "SPS=" in proc.stdout and "eval/success_rate=" in proc.stdout
+    missing = {t for t in TB_TAGS if t != "per/beta"} - tb_tags(run_dir)
+    assert not missing, missing
+
+
+@pytest.mark.parametrize("env_id", ["PandaPush-v3", "FetchPush-v4", "PointMaze-Wall-v3"])
+@pytest.mark.parametrize("ise", ISE_MODES)
+def test_every_ise_mode_with_her_per_hier(agent, env_id, ise, tmp_path):
+    """HER + PER + HiER (prioritized xi) + each E2H-ISE mode runs on one task of each family."""
+    steps = ["--total-timesteps", "1100", "--eval-freq", "550", "--learning-starts", "100"] if "Maze" in env_id else []
+    proc, run_dir = run_script(agent, TINY + steps + ["--env-id", env_id, "--per", "--hier", "--ise", ise], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(read_eval(run_dir)) == 3
+    saved = json.load(open(os.path.join(run_dir, "args.json")))
+    assert saved["hier_xi_mode"] == "prioritized"  # paper: prioritized xi when PER is on
+    assert set(TB_TAGS) <= tb_tags(run_dir)
+
+
+@pytest.mark.parametrize("flags", [
+    ["--no-her"],
+    ["--her-strategy", "future", "--her-k", "2"],
+    ["--her-strategy", "episode"],
+    ["--hier", "--hier-lambda-mode", "fix", "--hier-lambda-fix", "-45"],
+    ["--hier", "--hier-lambda-mode", "ama", "--hier-ama-w", "2"],
+    ["--hier", "--hier-lambda-profile", "sqrt", "--hier-xi-mode", "prioritized"],
+    ["--hier", "--no-her", "--per", "--hier-xi-mode", "fix", "--hier-xi", "0.25"],
+    ["--autotune"],
+])
+def test_component_flags(agent, flags, tmp_path):
+    proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", *flags], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(read_eval(run_dir)) == 3
+
+
+def test_same_seed_same_eval_csv(agent, tmp_path):
+    """Everything is seeded: two runs with the same seed give the same eval.csv and the same trained weights;
+    another seed gives other weights."""
+    import torch
+
+    args = TINY + ["--env-id", "PandaPush-v3", "--hier", "--per", "--ise", "self-paced", "--total-timesteps", "400",
+                   "--eval-freq", "200", "--eval-episodes", "3", "--save-model"]
+    outs, weights = [], []
+    for i, seed in enumerate(["3", "3", "4"]):
+        proc, run_dir = run_script(agent, args + ["--seed", seed], tmp_path, run_name=f"r{i}")
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        outs.append(read_eval(run_dir))
+        model = [f for f in os.listdir(run_dir) if f.endswith(".cleanrl_model")][0]
+        weights.append(torch.load(os.path.join(run_dir, model))[0])
+    assert outs[0] == outs[1]
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    assert not all(torch.equal(weights[0][k], weights[2][k]) for k in weights[0])

@@ -22,6 +22,8 @@ import tyro
 import buffers
 import curriculum
 
+ALGO = "sac"  # written into args.json and checkpoints
+
 
 @dataclass
 class Args:
@@ -206,8 +208,8 @@ def load_checkpoint(path, args):
         saved = ckpt["args"]
     except Exception as e:  # a truncated or foreign file
         sys.exit(f"error: --resume {path!r} is not a readable checkpoint ({type(e).__name__}: {e})")
-    if saved.get("algo") != "sac":
-        sys.exit(f"error: --resume {path!r} was written by {saved.get('algo')}_hier.py, not sac_hier.py")
+    if saved.get("algo") != ALGO:
+        sys.exit(f"error: --resume {path!r} was written by {saved.get('algo')}_hier.py, not {ALGO}_hier.py")
     current = vars(args)
     diff = [f"--{k.replace('_', '-')}: checkpoint {saved.get(k)!r}, now {current[k]!r}"
             for k in current if k not in RESUME_MAY_CHANGE and saved.get(k) != current[k]]
@@ -266,6 +268,7 @@ def validate(args):
     check(args.ise_psi_low <= args.ise_psi_high, "--ise-psi-low must be <= --ise-psi-high")
     check(args.per_eps > 0, f"--per-eps must be > 0, got {args.per_eps}")
     check(args.policy_lr > 0 and args.q_lr > 0, "--policy-lr and --q-lr must be > 0")
+    check(args.alpha >= 0, f"--alpha must be >= 0, got {args.alpha}")
     if args.capture_video:
         try:
             import moviepy  # noqa: F401
@@ -420,7 +423,7 @@ if __name__ == "__main__":
     os.makedirs(run_dir, exist_ok=True)
     if not ckpt:
         with open(os.path.join(run_dir, "args.json"), "w") as f:
-            json.dump({**asdict(args), "algo": "sac", "run_name": run_name, "horizon": H}, f, indent=2)
+            json.dump({**asdict(args), "algo": ALGO, "run_name": run_name, "horizon": H}, f, indent=2)
     if args.track:
         import wandb
 
@@ -520,7 +523,7 @@ if __name__ == "__main__":
                                                             batch.term, batch.weights)]
 
     # TRY NOT TO MODIFY: resume, signals
-    stats = {"ep_count": 0, "best_eval": float("-inf"), "last_eval": float("nan")}
+    stats = {"ep_count": 0, "n_updates": 0, "best_eval": float("-inf"), "last_eval": float("nan")}
     if ckpt:
         for k, module in agent.items():
             module.load_state_dict(ckpt["agent"][k])
@@ -552,7 +555,7 @@ if __name__ == "__main__":
         if need_reset:  # Algorithm 1 lines 6 and 21: s <- mu_0(c_j)
             if stop or (args.checkpoint_freq and global_step - 1 - last_ckpt_step >= args.checkpoint_freq):
                 save_checkpoint(ckpt_path, {
-                    "args": {**vars(args), "algo": "sac"}, "global_step": global_step - 1, "eval_rows": eval_rows,
+                    "args": {**vars(args), "algo": ALGO}, "global_step": global_step - 1, "eval_rows": eval_rows,
                     "agent": {k: m.state_dict() for k, m in agent.items()}, "log_alpha": log_alpha.detach().clone(),
                     "b_ser": b_ser.state_dict(), "b_hier": b_hier.state_dict() if b_hier is not None else None,
                     "episode": episode.state_dict(), "ise": ise.state_dict(), "stats": stats,
@@ -602,6 +605,7 @@ if __name__ == "__main__":
             for _ in range(args.update_every):
                 batch, n_ser = buffers.sample_mixed(b_ser, b_hier, args.batch_size, rng, beta)  # lines 24-26
                 td_abs, losses = update(to_torch(batch))  # line 27
+                stats["n_updates"] += 1
                 finite &= torch.isfinite(torch.stack([losses["qf_loss"], losses["actor_loss"], losses["qf_values"]])).all()
                 if args.per or (b_hier is not None and b_hier.xi_mode == "prioritized"):
                     td_np = td_abs.cpu().numpy()

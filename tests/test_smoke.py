@@ -66,7 +66,6 @@ def test_every_ise_mode_with_her_per_hier(agent, env_id, ise, tmp_path):
     ["--hier", "--hier-lambda-mode", "ama", "--hier-ama-w", "2"],
     ["--hier", "--hier-lambda-profile", "sqrt", "--hier-xi-mode", "prioritized"],
     ["--hier", "--no-her", "--per", "--hier-xi-mode", "fix", "--hier-xi", "0.25"],
-    ["--autotune"],
 ])
 def test_component_flags(agent, flags, tmp_path):
     proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", *flags], tmp_path)
@@ -91,3 +90,15 @@ def test_same_seed_same_eval_csv(agent, tmp_path):
     assert outs[0] == outs[1]
     assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
     assert not all(torch.equal(weights[0][k], weights[2][k]) for k in weights[0])
+
+
+AGENT_FLAGS = {"sac_hier.py": [["--autotune"], ["--alpha", "0.2"]],
+               "td3_hier.py": [["--policy-frequency", "3", "--policy-noise", "0.1", "--noise-clip", "0.3"]],
+               "ddpg_hier.py": [["--exploration-noise", "0.3"]]}
+
+
+def test_agent_specific_flags(agent, tmp_path):
+    for i, flags in enumerate(AGENT_FLAGS[agent]):
+        proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", *flags], tmp_path, run_name=f"r{i}")
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        assert len(read_eval(run_dir)) == 3

@@ -6,7 +6,8 @@ Usage::
         [--metric best|last] [--reps 2000] [--seed 0] [--readme README.md] [--pair "X vs Y" ...]
 
 Every folder below the given directories that holds both ``eval.csv`` and ``args.json`` is one run.
-Runs are grouped by (env_id, configuration label). The label is ``args["config"]`` when present,
+Runs are grouped by (env_id, configuration label). The label is ``args["config"]`` (or the ``config`` of the
+``config.json`` that benchmarks/run.py writes beside it) when present,
 otherwise it is derived from the flags with the paper's naming ("Algorithm [Components]"):
 
 * Baseline: no HiER, no ISE;  HiER: HiER only;  ISE: E2H-ISE only;  HiER+: HiER and E2H-ISE;
@@ -201,6 +202,10 @@ def load_run(run_dir: str) -> Optional[Run]:
         args = json.load(f)
     if not isinstance(args, dict):
         raise ReportError(f"{run_dir}/args.json is not a JSON object")
+    config_path = os.path.join(run_dir, "config.json")  # written by benchmarks/run.py: the grid's label
+    if os.path.exists(config_path) and "config" not in args:
+        with open(config_path, encoding="utf-8") as f:
+            args = {**args, "config": json.load(f).get("config")}
     steps, success, returns, lengths = read_eval_csv(os.path.join(run_dir, "eval.csv"))
     if steps.size == 0:
         return None

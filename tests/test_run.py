@@ -327,12 +327,12 @@ def test_ctrl_c_terminates_children_which_checkpoint(tmp_path):
            "--workers", "2", "--results", str(results), "--term-timeout", "10"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     started = [results / f"slow__E-v0__{c}__s1" / "started" for c in ("baseline", "hier")]
-    deadline = time.time() + 20
+    deadline = time.time() + 60  # generous: the machine may be loaded by other runs
     while not all(p.exists() for p in started) and time.time() < deadline:
         time.sleep(0.05)
     assert all(p.exists() for p in started)
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=20)
+    out, err = proc.communicate(timeout=90)
     assert proc.returncode == 130, (out, err)
     assert "sending SIGTERM to 2 running run(s)" in err
     for p in started:

@@ -1,0 +1,126 @@
+"""Runs that survive: checkpoint / resume give exactly the uninterrupted run; faults and bad resumes are refused."""
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from conftest import ROOT, TINY, read_eval, run_script
+
+# FetchPush-v4 (MuJoCo): its state after a reset is a function of the reset seed alone. (PyBullet keeps solver
+# state across resets that no API restores, so a resumed panda-gym run matches only approximately; README.)
+ARGS = TINY + ["--env-id", "FetchPush-v4", "--hier", "--per", "--ise", "self-paced", "--total-timesteps", "700",
+               "--eval-freq", "100", "--eval-episodes", "2", "--seed", "7", "--checkpoint-freq", "150"]
+
+
+def start(agent, args, runs_dir, run_name):
+    cmd = [sys.executable, os.path.join(ROOT, agent), *args, "--runs-dir", str(runs_dir), "--run-name", run_name]
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(runs_dir), env=env)
+
+
+def wait_for_line(proc, prefix):
+    for line in proc.stdout:
+        if line.startswith(prefix):
+            return line
+    raise AssertionError(f"the run ended before printing {prefix!r}: {proc.stderr.read()[-2000:]}")
+
+
+@pytest.fixture
+def uninterrupted(agent, tmp_path_factory):
+    runs = tmp_path_factory.mktemp("full")
+    proc, run_dir = run_script(agent, ARGS, runs)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return read_eval(run_dir)
+
+
+def test_sigterm_checkpoint_then_resume_is_exact(agent, uninterrupted, tmp_path):
+    proc = start(agent, ARGS, tmp_path, "cut")
+    wait_for_line(proc, "global_step=300")
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
+    assert "resume with" in out and "--resume" in out
+    ckpt_path = os.path.join(tmp_path, "cut", "checkpoint.pt")
+    ckpt = torch.load(ckpt_path, weights_only=False)
+    assert 300 <= ckpt["global_step"] < 700  # stopped at the end of the episode that was running
+    assert not os.path.exists(os.path.join(tmp_path, "cut", "summary.json"))
+
+    proc2, run_dir = run_script(agent, ARGS + ["--resume", ckpt_path], tmp_path, run_name="ignored")
+    assert proc2.returncode == 0, proc2.stderr[-3000:]
+    assert run_dir != os.path.join(tmp_path, "cut") and not os.path.exists(run_dir)  # appends to its own folder
+    assert read_eval(os.path.join(tmp_path, "cut")) == uninterrupted
+    assert os.path.exists(os.path.join(tmp_path, "cut", "summary.json"))
+
+
+def test_crash_resumes_from_last_good_checkpoint(agent, uninterrupted, tmp_path):
+    """SIGKILL (no handler runs) after a periodic checkpoint: eval rows written after it are dropped on resume."""
+    proc = start(agent, ARGS, tmp_path, "crash")
+    wait_for_line(proc, "global_step=500")
+    proc.kill()
+    proc.communicate()
+    run_dir = os.path.join(tmp_path, "crash")
+    ckpt_path = os.path.join(run_dir, "checkpoint.pt")
+    saved = torch.load(ckpt_path, weights_only=False)["global_step"]
+    assert 150 <= saved < 500 and len(read_eval(run_dir)) - 1 > saved // 100  # rows beyond the checkpoint
+    proc2, _ = run_script(agent, ARGS + ["--resume", ckpt_path], tmp_path)
+    assert proc2.returncode == 0, proc2.stderr[-3000:]
+    assert read_eval(run_dir) == uninterrupted
+
+
+@pytest.fixture
+def checkpoint(agent, tmp_path):
+    proc, run_dir = run_script(agent, ARGS[:-2] + ["--checkpoint-freq", "100", "--total-timesteps", "300"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return os.path.join(run_dir, "checkpoint.pt")
+
+
+@pytest.mark.parametrize("change,flag", [
+    (["--env-id", "FetchSlide-v4"], "--env-id"),
+    (["--buffer-size", "30000"], "--buffer-size"),
+    (["--hier-buffer-size", "30000"], "--hier-buffer-size"),
+    (["--no-per"], "--per"),
+    (["--ise", "control"], "--ise"),
+])
+def test_resume_refuses_a_changed_configuration(agent, checkpoint, change, flag, tmp_path):
+    args = ARGS[:-2] + ["--checkpoint-freq", "100", "--total-timesteps", "300"] + change + ["--resume", checkpoint]
+    proc, _ = run_script(agent, args, tmp_path, timeout=120)
+    assert proc.returncode != 0
+    assert "refuses a changed configuration" in proc.stderr and flag in proc.stderr, proc.stderr[-2000:]
+
+
+def test_resume_refuses_another_agents_checkpoint(agent, checkpoint, tmp_path):
+    from conftest import AGENTS
+
+    other = [a for a in AGENTS if a != agent]
+    if not other:
+        pytest.skip("one agent only")
+    proc, _ = run_script(other[0], ARGS + ["--resume", checkpoint], tmp_path, timeout=120)
+    assert proc.returncode != 0 and "--resume" in proc.stderr and f"not {other[0]}" in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("content", [None, b"", b"not a checkpoint", "truncated"])
+def test_missing_or_corrupt_checkpoint(agent, checkpoint, content, tmp_path):
+    path = os.path.join(tmp_path, "bad.pt")
+    if content == "truncated":
+        data = open(checkpoint, "rb").read()
+        content = data[: len(data) // 2]
+    if content is not None:
+        open(path, "wb").write(content)
+    proc, _ = run_script(agent, ARGS + ["--resume", path], tmp_path, timeout=120)
+    assert proc.returncode != 0 and "--resume" in proc.stderr
+    assert ("no such checkpoint" if content is None else "not a readable checkpoint") in proc.stderr, proc.stderr
+
+
+def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(agent, tmp_path):
+    """A huge critic learning rate overflows Q within a few updates: the run stops and names step and loss."""
+    args = TINY + ["--env-id", "FetchPush-v4", "--q-lr", "1e30", "--learning-starts", "200", "--checkpoint-freq",
+                   "100", "--total-timesteps", "600", "--eval-freq", "600"]
+    proc, run_dir = run_script(agent, args, tmp_path)
+    assert proc.returncode != 0
+    assert "non-finite" in proc.stderr and "global_step=" in proc.stderr, proc.stderr[-2000:]
+    assert "qf" in proc.stderr or "actor_loss" in proc.stderr
+    ckpt = torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=False)  # still readable
+    assert ckpt["global_step"] == 200

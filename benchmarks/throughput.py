@@ -1,6 +1,6 @@
 """Speed benchmark of the HiER / HiER+ scripts on PandaSlide-v3 with the paper configuration.
 
-    python benchmarks/throughput.py                 # full run, ~15-20 min on 2 cores
+    python benchmarks/throughput.py                 # full run, ~12-18 min on 2 cores
     python benchmarks/throughput.py --quick         # sanity run, ~3-4 min
     python benchmarks/throughput.py --steps 3000 --repeats 3 --threads 2 --out benchmarks/results/throughput.json
 

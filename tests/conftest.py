@@ -16,7 +16,8 @@ TINY = ["--total-timesteps", "300", "--learning-starts", "100", "--eval-freq", "
 
 def run_script(script, args, runs_dir, timeout=600, run_name="run"):
     """Run `python script args --runs-dir runs_dir --run-name run_name`; returns (CompletedProcess, run dir)."""
-    cmd = [sys.executable, os.path.join(ROOT, script), *args, "--runs-dir", str(runs_dir), "--run-name", run_name]
+    cmd = [sys.executable, os.path.join(ROOT, script), *args, "--runs-dir", str(runs_dir), "--run-name", run_name,
+           "--threads", "1"]  # one torch thread: on a loaded 2-core machine two threads contend badly
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONHASHSEED="0")
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=str(runs_dir), env=env)
     return proc, os.path.join(str(runs_dir), run_name)

@@ -17,6 +17,7 @@ ARGS = TINY + ["--env-id", "FetchPush-v4", "--hier", "--per", "--ise", "self-pac
 
 def start(agent, args, runs_dir, run_name):
     cmd = [sys.executable, os.path.join(ROOT, agent), *args, "--runs-dir", str(runs_dir), "--run-name", run_name]
+    cmd += ["--threads", "1"]
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(runs_dir), env=env)
 

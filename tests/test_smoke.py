@@ -102,3 +102,22 @@ def test_agent_specific_flags(agent, tmp_path):
         proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", *flags], tmp_path, run_name=f"r{i}")
         assert proc.returncode == 0, proc.stderr[-3000:]
         assert len(read_eval(run_dir)) == 3
+
+
+def tb_scalars(run_dir, tag):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(run_dir, size_guidance={"scalars": 0})
+    acc.Reload()
+    return [e.value for e in acc.Scalars(tag)]
+
+
+def test_evaluation_never_sees_c_below_1(agent, tmp_path):
+    """PandaPush at c = 0 puts the goal on the object: training episodes succeed at their first step. With
+    Psi_high = 1 c never rises, yet evaluation (c = 1) sees the env's own, mostly unsolved, episodes."""
+    args = TINY + ["--env-id", "PandaPush-v3", "--ise", "self-paced", "--ise-psi-high", "1.0", "--eval-episodes", "5"]
+    proc, run_dir = run_script(agent, args, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert set(tb_scalars(run_dir, "ise/c")) == {0.0}
+    assert set(tb_scalars(run_dir, "charts/episodic_length")) == {1.0}
+    assert all(float(r[3]) > 10 for r in read_eval(run_dir)[1:])  # eval episodes are not the c = 0 ones

@@ -534,6 +534,15 @@ if __name__ == "__main__":
                     "episode": episode.state_dict(), "ise": ise.state_dict(), "stats": stats,
                     "rng": rng_states(env, rngs)})
                 last_ckpt_step = global_step - 1
+                if not stop:
+                    # A resumed run starts from fresh envs; so does this run, so that both go on alike
+                    # (PyBullet keeps solver state across resets that no checkpoint can hold).
+                    action_rng = env.action_space.np_random.bit_generator.state
+                    env.close()
+                    eval_env.close()
+                    env = make_env(args.env_id, args.seed, ise=args.ise != "none")
+                    eval_env = make_env(args.env_id, args.seed + 1, video_dir=f"videos/{run_name}" if args.capture_video else None)
+                    env.action_space.np_random.bit_generator.state = action_rng
                 if stop:
                     writer.close()
                     eval_file.close()

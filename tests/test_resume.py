@@ -9,10 +9,21 @@ import torch
 
 from conftest import ROOT, TINY, read_eval, run_script
 
-# FetchPush-v4 (MuJoCo): its state after a reset is a function of the reset seed alone. (PyBullet keeps solver
-# state across resets that no API restores, so a resumed panda-gym run matches only approximately; README.)
+# FetchPush-v4 (MuJoCo): its state after a reset is a function of the reset seed alone, so a resume from any
+# checkpoint is exact. PyBullet keeps solver state across resets that no API restores: a run rebuilds its envs
+# after each periodic checkpoint, so a crash-resume on panda-gym is exact too (tested below); a resume from the
+# checkpoint of a SIGTERM, taken at any episode end, is a faithful continuation there but not bit-identical.
 ARGS = TINY + ["--env-id", "FetchPush-v4", "--hier", "--per", "--ise", "self-paced", "--total-timesteps", "700",
-               "--eval-freq", "100", "--eval-episodes", "2", "--seed", "7", "--checkpoint-freq", "150"]
+               "--eval-freq", "100", "--eval-episodes", "2", "--seed", "7", "--checkpoint-freq", "150", "--save-model"]
+
+
+def final_weights(run_dir):
+    model = [f for f in os.listdir(run_dir) if f.endswith(".cleanrl_model")][0]
+    return torch.load(os.path.join(run_dir, model))[0]
+
+
+def same_weights(a, b):
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
 def start(agent, args, runs_dir, run_name):
@@ -34,7 +45,7 @@ def uninterrupted(agent, tmp_path_factory):
     runs = tmp_path_factory.mktemp("full")
     proc, run_dir = run_script(agent, ARGS, runs)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    return read_eval(run_dir)
+    return read_eval(run_dir), final_weights(run_dir)
 
 
 def test_sigterm_checkpoint_then_resume_is_exact(agent, uninterrupted, tmp_path):
@@ -52,13 +63,19 @@ def test_sigterm_checkpoint_then_resume_is_exact(agent, uninterrupted, tmp_path)
     proc2, run_dir = run_script(agent, ARGS + ["--resume", ckpt_path], tmp_path, run_name="ignored")
     assert proc2.returncode == 0, proc2.stderr[-3000:]
     assert run_dir != os.path.join(tmp_path, "cut") and not os.path.exists(run_dir)  # appends to its own folder
-    assert read_eval(os.path.join(tmp_path, "cut")) == uninterrupted
+    assert read_eval(os.path.join(tmp_path, "cut")) == uninterrupted[0]
+    assert same_weights(final_weights(os.path.join(tmp_path, "cut")), uninterrupted[1])
     assert os.path.exists(os.path.join(tmp_path, "cut", "summary.json"))
 
 
-def test_crash_resumes_from_last_good_checkpoint(agent, uninterrupted, tmp_path):
-    """SIGKILL (no handler runs) after a periodic checkpoint: eval rows written after it are dropped on resume."""
-    proc = start(agent, ARGS, tmp_path, "crash")
+@pytest.mark.parametrize("env_id", ["FetchPush-v4", "PandaPush-v3"])
+def test_crash_resumes_from_last_good_checkpoint(agent, env_id, tmp_path):
+    """SIGKILL (no handler runs) after a periodic checkpoint: eval rows written after it are dropped on resume,
+    and the run ends exactly as the uninterrupted one (eval.csv and trained weights)."""
+    args = [env_id if a == "FetchPush-v4" else a for a in ARGS]
+    proc, full_dir = run_script(agent, args, tmp_path, run_name="full")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    proc = start(agent, args, tmp_path, "crash")
     wait_for_line(proc, "global_step=500")
     proc.kill()
     proc.communicate()
@@ -66,9 +83,10 @@ def test_crash_resumes_from_last_good_checkpoint(agent, uninterrupted, tmp_path)
     ckpt_path = os.path.join(run_dir, "checkpoint.pt")
     saved = torch.load(ckpt_path, weights_only=False)["global_step"]
     assert 150 <= saved < 500 and len(read_eval(run_dir)) - 1 > saved // 100  # rows beyond the checkpoint
-    proc2, _ = run_script(agent, ARGS + ["--resume", ckpt_path], tmp_path)
+    proc2, _ = run_script(agent, args + ["--resume", ckpt_path], tmp_path)
     assert proc2.returncode == 0, proc2.stderr[-3000:]
-    assert read_eval(run_dir) == uninterrupted
+    assert read_eval(run_dir) == read_eval(full_dir)
+    assert same_weights(final_weights(run_dir), final_weights(full_dir))
 
 
 @pytest.fixture

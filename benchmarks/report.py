@@ -7,8 +7,9 @@ Usage::
 
 Every folder below the given directories that holds both ``eval.csv`` and ``args.json`` is one run.
 Runs are grouped by (env_id, configuration label). The label is ``args["config"]`` (or the ``config`` of the
-``config.json`` that benchmarks/run.py writes beside it) when present,
-otherwise it is derived from the flags with the paper's naming ("Algorithm [Components]"):
+``config.json`` that benchmarks/run.py writes beside it) when present, prefixed with the algorithm for non-SAC
+runs (run.py's labels carry none), otherwise it is derived from the flags with the paper's naming
+("Algorithm [Components]"):
 
 * Baseline: no HiER, no ISE;  HiER: HiER only;  ISE: E2H-ISE only;  HiER+: HiER and E2H-ISE;
 * components: "[HER]", "[PER]", "[HER & PER]" or nothing;
@@ -20,6 +21,13 @@ config across envs, IQM, mean, median and optimality gap (target 1.0) are report
 percentile stratified-bootstrap confidence intervals computed by rliable (no task bootstrapping,
 the rliable default that the paper used). Probability of improvement is computed on the envs two
 configs share; performance profiles are run-score distributions over all runs and envs.
+
+Against the paper: ``PAPER_RESULTS`` holds the paper's per-task statistics of the best success rate
+(Horváth et al., IEEE Access 2024, Tables 4, 6, 7 and 9; 10 runs, 5e5 steps), keyed by our env ids (the
+paper's Fetch -v2 tasks are our -v4 ones) and our labels. For every env with runs, the report lists our IQM
+[95% CI] next to the paper's, our rank vs the paper's among the configs both have (per base algorithm), one
+sentence that checks every such pair's order (agrees / disagrees, "tie within CI" when our two CIs overlap),
+and a caveat on our budget and seeds vs the paper's; the same is in ``summary.json["paper_comparison"]``.
 
 Outputs (in ``--out``): ``report.md``, ``summary.json``, ``curves_<env>.png`` (learning curves),
 ``aggregate_intervals.png``, ``performance_profile.png`` and, when there are pairs,
@@ -153,9 +161,19 @@ def derive_label(args: Dict[str, Any]) -> str:
 
 
 def config_label(args: Dict[str, Any]) -> str:
+    """``args["config"]`` when set (benchmarks/run.py's label), else derive_label.
+
+    run.py's labels carry no algorithm (its table9 preset runs "HiER+ [HER]" with td3_hier.py and
+    ddpg_hier.py), so a non-SAC run gets its upper-case algo prefix here ("TD3 HiER+ [HER]"): otherwise its
+    runs would be pooled with the SAC runs of the same label.
+    """
     cfg = args.get("config")
     if isinstance(cfg, str) and cfg.strip():
-        return cfg.strip()
+        label = cfg.strip()
+        algo = str(args.get("algo", "sac") or "sac").lower()
+        if algo != "sac" and not label.upper().startswith(algo.upper() + " "):
+            label = f"{algo.upper()} {label}"
+        return label
     return derive_label(args)
 
 
@@ -256,6 +274,116 @@ def config_sort_key(label: str, args: Dict[str, Any]):
     comps = tuple(components(args))
     comp_order = {(): 0, ("HER",): 1, ("PER",): 2, ("HER", "PER"): 3}.get(comps, 4)
     return (ALGO_ORDER.get(algo, 9), algo, ALGORITHM_NAMES.index(algorithm_name(args)), comp_order, label)
+
+
+# ----------------------------------------------------------------------------- the paper's numbers
+
+# Horváth et al., "HiER: Highlight Experience Replay for Boosting Off-Policy Reinforcement Learning Agents",
+# IEEE Access 2024. Per-task statistics of the *best* evaluation success rate of each run, 10 runs (seeds)
+# per (config, task), 5e5 environment steps per run. Each table row below is written as in the paper: six
+# columns (Mean, Median, IQM, OG, Max, Std), each a tuple with one number per task of the table, in the
+# table's task order. None = not readable unambiguously in the paper's text.
+PAPER_STEPS = 500_000
+PAPER_SEEDS = 10
+PAPER_COLUMNS = ("mean", "median", "iqm", "og", "max", "std")
+PAPER_CITATION = "Horváth et al., IEEE Access 2024"
+
+_PAPER_TABLES_RAW: Dict[str, Dict[str, Any]] = {
+    # Table 4 (Panda-Gym, SAC; its rows "Baseline [HER]", "HiER [HER]", "HiER+ [HER]" are Table 3).
+    "Tab. 4": {
+        "tasks": ("PandaPush-v3", "PandaSlide-v3", "PandaPickAndPlace-v3"),
+        "rows": {
+            "Baseline": ((0.16, 0.12, 0.07), (0.15, 0.05, 0.07), (0.15, 0.08, 0.07), (0.84, 0.88, 0.93), (0.21, 0.34, 0.09), (0.03, 0.13, 0.01)),
+            "Baseline [HER]": ((0.97, 0.38, 0.27), (0.98, 0.37, 0.28), (0.97, 0.37, 0.27), (0.03, 0.62, 0.73), (0.99, 0.45, 0.32), (0.02, 0.04, 0.03)),
+            "Baseline [PER]": ((0.26, 0.25, 0.08), (0.25, 0.27, 0.09), (0.25, 0.27, 0.08), (0.74, 0.75, 0.92), (0.43, 0.42, 0.10), (0.07, 0.14, 0.01)),
+            "Baseline [HER & PER]": ((0.93, 0.37, 0.28), (0.94, 0.37, 0.28), (0.93, 0.37, 0.27), (0.07, 0.63, 0.72), (0.97, 0.43, 0.33), (0.03, 0.02, 0.02)),
+            "HiER": ((0.44, 0.29, 0.09), (0.44, 0.28, 0.09), (0.44, 0.29, 0.09), (0.56, 0.71, 0.91), (0.57, 0.39, 0.11), (0.09, 0.07, 0.01)),
+            "HiER [HER]": ((1.00, 0.79, 0.39), (1.00, 0.81, 0.39), (1.00, 0.81, 0.39), (0.00, 0.21, 0.61), (1.00, 0.91, 0.42), (0.00, 0.09, 0.02)),
+            "HiER [PER]": ((0.80, 0.41, 0.13), (0.88, 0.42, 0.13), (0.83, 0.44, 0.13), (0.20, 0.59, 0.87), (0.98, 0.66, 0.16), (0.15, 0.17, 0.02)),
+            "HiER [HER & PER]": ((0.98, 0.78, 0.37), (0.99, 0.78, 0.37), (0.99, 0.78, 0.37), (0.02, 0.22, 0.63), (1.00, 0.83, 0.39), (0.01, 0.05, 0.02)),
+            "ISE": ((0.85, 0.45, 0.25), (0.85, 0.45, 0.25), (0.86, 0.45, 0.25), (0.15, 0.55, 0.75), (0.95, 0.47, 0.30), (0.06, 0.02, 0.03)),
+            "ISE [HER]": ((1.00, 0.45, 0.42), (1.00, 0.45, 0.43), (1.00, 0.45, 0.43), (0.00, 0.55, 0.58), (1.00, 0.52, 0.53), (0.01, 0.03, 0.04)),
+            "ISE [PER]": ((0.83, 0.44, 0.31), (0.83, 0.44, 0.30), (0.83, 0.44, 0.30), (0.17, 0.56, 0.69), (0.89, 0.52, 0.36), (0.04, 0.04, 0.03)),
+            "ISE [HER & PER]": ((0.99, 0.46, 0.39), (1.00, 0.46, 0.38), (1.00, 0.46, 0.39), (0.01, 0.54, 0.61), (1.00, 0.50, 0.44), (0.01, 0.03, 0.03)),
+            "HiER+": ((0.98, 0.53, 0.33), (0.99, 0.48, 0.32), (0.99, 0.49, 0.32), (0.02, 0.47, 0.67), (1.00, 0.76, 0.39), (0.01, 0.12, 0.03)),
+            "HiER+ [HER]": ((1.00, 0.83, 0.69), (1.00, 0.81, 0.74), (1.00, 0.82, 0.71), (0.00, 0.17, 0.31), (1.00, 0.95, 0.90), (0.00, 0.05, 0.14)),
+            "HiER+ [PER]": ((0.98, 0.51, 0.41), (0.98, 0.49, 0.40), (0.98, 0.50, 0.40), (0.02, 0.49, 0.59), (1.00, 0.65, 0.50), (0.02, 0.07, 0.05)),
+            "HiER+ [HER & PER]": ((1.00, 0.84, 0.47), (1.00, 0.86, 0.45), (1.00, 0.85, 0.46), (0.00, 0.16, 0.53), (1.00, 0.88, 0.55), (0.00, 0.05, 0.06)),
+        },
+    },
+    # Table 6 (Fetch, SAC). The paper ran FetchPush-v2 / FetchSlide-v2 / FetchPickAndPlace-v2; we run the
+    # same tasks as -v4 (current gymnasium-robotics), so its v2 numbers are keyed by our v4 ids.
+    "Tab. 6": {
+        "tasks": ("FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4"),
+        "paper_tasks": ("FetchPush-v2", "FetchSlide-v2", "FetchPickAndPlace-v2"),
+        "rows": {
+            "Baseline": ((0.12, 0.02, 0.08), (0.12, 0.02, 0.08), (0.12, 0.02, 0.08), (0.88, 0.98, 0.92), (0.14, 0.04, 0.10), (0.01, 0.01, 0.01)),
+            "Baseline [HER]": ((0.92, 0.23, 0.24), (0.93, 0.22, 0.23), (0.92, 0.22, 0.24), (0.08, 0.77, 0.76), (0.98, 0.39, 0.30), (0.05, 0.07, 0.04)),
+            "HiER": ((0.76, 0.56, 0.32), (0.93, 0.55, 0.17), (0.83, 0.56, 0.26), (0.24, 0.44, 0.68), (1.00, 0.80, 0.76), (0.29, 0.13, 0.22)),
+            "HiER [HER]": ((0.98, 0.35, 0.73), (0.99, 0.36, 0.77), (0.98, 0.36, 0.73), (0.02, 0.65, 0.27), (1.00, 0.39, 0.93), (0.02, 0.03, 0.14)),
+        },
+    },
+    # Table 7 (PointMaze, SAC, gamma = 1). In the text file the HER/HiER marks of the rows are garbled
+    # ("- -", "- ✓", "- ✓", "✓ ✓"); the rows are taken by their block (two Baselines rows, then two HiER rows,
+    # without then with HER, as in Tables 2 and 6), which the text confirms: "HiER [HER] outperforms
+    # Baseline [HER] by 0.2 IQM score, rising from 0.69 to 0.89" on PointMaze-S-v3.
+    "Tab. 7": {
+        "tasks": ("PointMaze-Wall-v3", "PointMaze-S-v3"),
+        "rows": {
+            "Baseline": ((0.94, 0.05), (1.00, 0.00), (1.00, 0.00), (0.06, 0.95), (1.00, 0.46), (0.19, 0.14)),
+            "Baseline [HER]": ((0.97, 0.61), (1.00, 0.76), (0.99, 0.69), (0.03, 0.39), (1.00, 1.00), (0.05, 0.36)),
+            "HiER": ((1.00, 0.05), (1.00, 0.00), (1.00, 0.00), (0.00, 0.95), (1.00, 0.28), (0.00, 0.11)),
+            "HiER [HER]": ((1.00, 0.80), (1.00, 0.91), (1.00, 0.89), (0.00, 0.20), (1.00, 1.00), (0.01, 0.29)),
+        },
+    },
+    # Table 9 (Panda-Gym, TD3 and DDPG; rows DDPG Baseline, DDPG HiER+, TD3 Baseline, TD3 HiER+). Labelled
+    # "[HER]" like benchmarks/run.py's table9 preset (Baseline [HER] vs HiER+ [HER]); the paper's text names
+    # them only "Baseline" / "HiER+". The table is garbled in the text file: each row has 12 cells, of which the
+    # first six are Mean, Median, IQM, OG, Max, Std as in Table 4 (OG = 1 - Mean holds for every task of every
+    # row), the other six are repeats of cells of other rows and are ignored. The TD3 HiER+ Std cell
+    # (0.28 0.16 0.01) repeats TD3 Baseline's and cannot be its own (with Mean 0.28 and Max 0.35 on
+    # PickAndPlace, the std over 10 runs is at least 0.023, not 0.01), so it is left out.
+    "Tab. 9": {
+        "tasks": ("PandaPush-v3", "PandaSlide-v3", "PandaPickAndPlace-v3"),
+        "rows": {
+            "DDPG Baseline [HER]": ((0.25, 0.56, 0.08), (0.23, 0.56, 0.08), (0.24, 0.56, 0.08), (0.75, 0.44, 0.92), (0.42, 0.74, 0.11), (0.08, 0.11, 0.01)),
+            "DDPG HiER+ [HER]": ((0.43, 0.63, 0.13), (0.32, 0.68, 0.12), (0.38, 0.68, 0.12), (0.57, 0.37, 0.87), (0.91, 0.83, 0.20), (0.27, 0.22, 0.03)),
+            "TD3 Baseline [HER]": ((0.40, 0.27, 0.09), (0.28, 0.36, 0.09), (0.36, 0.30, 0.09), (0.60, 0.73, 0.91), (0.86, 0.44, 0.11), (0.28, 0.16, 0.01)),
+            "TD3 HiER+ [HER]": ((0.93, 0.53, 0.28), (0.94, 0.56, 0.30), (0.94, 0.54, 0.29), (0.07, 0.47, 0.72), (0.99, 0.63, 0.35), (None, None, None)),
+        },
+    },
+}
+
+# our env id -> the paper's env id (they differ for Fetch only)
+PAPER_ENV_NAMES = {
+    env: paper_env
+    for spec in _PAPER_TABLES_RAW.values()
+    for env, paper_env in zip(spec["tasks"], spec.get("paper_tasks", spec["tasks"]))
+}
+PAPER_ENV_NOTES = {
+    env: f"the paper ran {paper_env}; we run {env} (same task, current gymnasium-robotics) and compare with its"
+    f" {paper_env} numbers"
+    for env, paper_env in PAPER_ENV_NAMES.items()
+    if env != paper_env
+}
+
+
+def _paper_results() -> Tuple[Dict[str, Dict[str, Dict[str, Optional[float]]]], Dict[str, Dict[str, str]]]:
+    """{env: {label: {column: value}}} and {env: {label: table}} from the row-wise tables above."""
+    results: Dict[str, Dict[str, Dict[str, Optional[float]]]] = {}
+    sources: Dict[str, Dict[str, str]] = {}
+    for table, spec in _PAPER_TABLES_RAW.items():
+        for label, cols in spec["rows"].items():
+            assert len(cols) == len(PAPER_COLUMNS), (table, label)
+            for t, env in enumerate(spec["tasks"]):
+                assert label not in results.get(env, {}), (table, env, label)
+                results.setdefault(env, {})[label] = {c: cols[i][t] for i, c in enumerate(PAPER_COLUMNS)}
+                sources.setdefault(env, {})[label] = table
+    return results, sources
+
+
+# PAPER_RESULTS["PandaSlide-v3"]["HiER [HER]"]["iqm"] == 0.81; PAPER_TABLE_OF[env][label] == "Tab. 4"
+PAPER_RESULTS, PAPER_TABLE_OF = _paper_results()
 
 
 # ----------------------------------------------------------------------------- statistics
@@ -581,8 +709,163 @@ def build_summary(
         "aggregate": aggregate,
         "probability_of_improvement": poi,
         "performance_profile": profile,
+        "paper_comparison": paper_comparison(env_out, configs, config_args, metric),
         "notes": notes,
         "images": {},
+    }
+
+
+# ----------------------------------------------------------------------------- against the paper
+
+
+def _competition_ranks(values: Dict[str, float]) -> Dict[str, int]:
+    """1 = highest; equal values share the best rank ("1, 1, 3")."""
+    return {k: 1 + sum(other > v for other in values.values()) for k, v in values.items()}
+
+
+def _ci_overlap(a: Sequence[float], b: Sequence[float]) -> bool:
+    return a[0] <= b[1] and b[0] <= a[1]
+
+
+def _sign(x: float) -> int:
+    return 0 if x == 0 else (1 if x > 0 else -1)
+
+
+def _span(values: Sequence[int], fmt: Callable[[int], str] = str) -> str:
+    lo, hi = min(values), max(values)
+    return fmt(lo) if lo == hi else f"{fmt(lo)}-{fmt(hi)}"
+
+
+def _pair_text(p: Dict[str, Any]) -> str:
+    a, b = p["a"], p["b"]
+    if p["paper_order"] == 0:
+        text = f"{a} = {b}: paper tie"
+        if not p["tie_within_ci"]:
+            hi, lo = (a, b) if p["our_order"] > 0 else (b, a)
+            text += f", ours resolved {hi} > {lo}"
+    else:
+        hi, lo = (a, b) if p["paper_order"] > 0 else (b, a)
+        text = f"{hi} > {lo}: {p['verdict']}"
+    if p["tie_within_ci"]:
+        text += " (tie within CI)"
+    return text
+
+
+def paper_comparison(
+    env_out: Dict[str, Dict[str, Any]], configs: Sequence[str], config_args: Dict[str, Dict[str, Any]], metric: str
+) -> Dict[str, Any]:
+    """Our per-env IQMs next to the paper's (PAPER_RESULTS), with rank and pairwise-order checks.
+
+    Ranks and pairs are computed among the configs that both we and the paper have on an env, within one base
+    algorithm (SAC configs with SAC configs, TD3 with TD3, ...: the paper's tables rank them separately).
+    A pair *agrees* when our IQM point estimates are ordered as the paper's (strictly); pairs the paper has equal
+    (same IQM to its 2 decimals) are "paper tie". ``tie_within_ci``: our two 95% CIs overlap, so our seeds do not
+    resolve the order.
+    """
+    out: Dict[str, Any] = {}
+    for env, entries in env_out.items():
+        paper_env = PAPER_RESULTS.get(env, {})
+        labels = [c for c in configs if c in entries]
+        algo_of = {c: str(config_args[c].get("algo", "sac") or "sac").lower() for c in labels}
+        common = [c for c in labels if paper_env.get(c, {}).get("iqm") is not None]
+        our_rank: Dict[str, int] = {}
+        paper_rank: Dict[str, int] = {}
+        pairs: List[Dict[str, Any]] = []
+        for algo in sorted({algo_of[c] for c in common}, key=lambda a: (ALGO_ORDER.get(a, 9), a)):
+            group = [c for c in common if algo_of[c] == algo]
+            our_rank.update(_competition_ranks({c: entries[c]["iqm"]["point"] for c in group}))
+            paper_rank.update(_competition_ranks({c: paper_env[c]["iqm"] for c in group}))
+            for i, a in enumerate(group):
+                for b in group[i + 1 :]:
+                    ea, eb = entries[a]["iqm"], entries[b]["iqm"]
+                    po = _sign(paper_env[a]["iqm"] - paper_env[b]["iqm"])
+                    oo = _sign(ea["point"] - eb["point"])
+                    verdict = "paper tie" if po == 0 else ("agrees" if oo == po else "disagrees")
+                    pairs.append(
+                        {
+                            "algo": algo,
+                            "a": a,
+                            "b": b,
+                            "paper_iqm": [paper_env[a]["iqm"], paper_env[b]["iqm"]],
+                            "our_iqm": [ea["point"], eb["point"]],
+                            "paper_order": po,
+                            "our_order": oo,
+                            "verdict": verdict,
+                            "agrees": verdict == "agrees",
+                            "tie_within_ci": _ci_overlap(ea["ci"], eb["ci"]),
+                        }
+                    )
+        rows = [
+            {
+                "config": c,
+                "algo": algo_of[c],
+                "n_runs": entries[c]["n_runs"],
+                "budget": entries[c]["budget"],
+                "iqm": entries[c]["iqm"],
+                "paper_iqm": paper_env.get(c, {}).get("iqm"),
+                "paper_table": PAPER_TABLE_OF.get(env, {}).get(c) if c in common else None,
+                "our_rank": our_rank.get(c),
+                "paper_rank": paper_rank.get(c),
+            }
+            for c in labels
+        ]
+        counts = {v: sum(p["verdict"] == v for p in pairs) for v in ("agrees", "disagrees", "paper tie")}
+        n_tie = sum(p["tie_within_ci"] for p in pairs)
+        if not paper_env:
+            sentence = f"The paper reports no numbers for {env}: no ordering to check."
+        elif not pairs:
+            sentence = (
+                f"On {env} fewer than two of our configs (of one algorithm) have a paper number: no ordering to check."
+            )
+        else:
+            def verb(n: int, one: str, many: str) -> str:
+                return f"{n} {one if n == 1 else many}"
+
+            parts = [verb(counts["agrees"], "agrees", "agree"), verb(counts["disagrees"], "disagrees", "disagree")]
+            if counts["paper tie"]:
+                parts.append(verb(counts["paper tie"], "is tied", "are tied") + " in the paper")
+            n = len(pairs)
+            sentence = (
+                f"On {env}, our IQM order of the {verb(n, 'pair', 'pairs')} of configs we share with the paper:"
+                f" {', '.join(parts)}; {n_tie} of the {n} {'is a tie' if n_tie == 1 else 'are ties'} within our 95%"
+                " CIs (not resolved by our seeds): " + "; ".join(_pair_text(p) for p in pairs) + "."
+            )
+        budgets = [r["budget"] for r in rows]
+        seeds = [r["n_runs"] for r in rows]
+        if min(budgets) == max(budgets) == PAPER_STEPS and min(seeds) >= PAPER_SEEDS:
+            caveat = f"Caveat: our budget ({PAPER_STEPS:,} steps) and seeds ({_span(seeds)}) match the paper's."
+        else:
+            caveat = (
+                f"Caveat: our budget is {_span(budgets, lambda b: f'{b:,}')} steps"
+                f" ({_span(budgets, lambda b: f'{b / PAPER_STEPS:.1%}')} of the paper's {PAPER_STEPS:,})"
+                f" and our seeds are {_span(seeds)} per config (the paper's: {PAPER_SEEDS});"
+                " the paper's numbers are at its full budget, so orderings seen with less need not hold there."
+            )
+        if metric != "best":
+            caveat += f" Our score here is the {metric} evaluation success rate, the paper's the best."
+        out[env] = {
+            "paper_env": PAPER_ENV_NAMES.get(env),
+            "note": PAPER_ENV_NOTES.get(env),
+            "rows": rows,
+            "pairs": pairs,
+            "n_pairs": len(pairs),
+            "n_agree": counts["agrees"],
+            "n_disagree": counts["disagrees"],
+            "n_paper_tie": counts["paper tie"],
+            "n_tie_within_ci": n_tie,
+            "sentence": sentence,
+            "caveat": caveat,
+        }
+    return {
+        "paper": {
+            "source": PAPER_CITATION,
+            "steps": PAPER_STEPS,
+            "seeds": PAPER_SEEDS,
+            "score": "best evaluation success rate of each run",
+            "statistic": "IQM over runs",
+        },
+        "metric": metric,
+        "envs": out,
     }
 
 
@@ -824,12 +1107,62 @@ def render_markdown(summary: Dict[str, Any], image_prefix: str = "", level: int 
         out.append("No pairs to compare (no Baseline with the same components, or no common env).")
     out.append("")
 
+    out += _render_paper_comparison(summary, level)
+
     if summary["notes"]:
         out.append(f"{h} Notes")
         out.append("")
         out += [f"- {n}" for n in summary["notes"]]
         out.append("")
     return "\n".join(out).rstrip("\n") + "\n"
+
+
+def _sci(n: int) -> str:
+    """500000 -> '5e5'."""
+    e = int(math.floor(math.log10(n))) if n > 0 else 0
+    return f"{n / 10 ** e:g}e{e}"
+
+
+def _render_paper_comparison(summary: Dict[str, Any], level: int) -> List[str]:
+    h = "#" * level
+    what = "best" if summary["protocol"]["metric"] == "best" else "last"
+    pc = summary.get("paper_comparison")
+    if not pc:
+        return []
+    paper = pc["paper"]
+    out = [f"{h} Against the paper", ""]
+    out.append(
+        f"Our IQM of each run's {what} evaluation success rate next to the paper's ({paper['source']}, Tables 4, 6, 7"
+        f" and 9: IQM of the best success rate of {paper['seeds']} runs at {paper['steps']:,} steps)."
+        " Ranks (1 = highest IQM) and pairwise orders are among the configs of an env that both we and the paper"
+        " have, within one base algorithm (SAC with SAC, TD3 with TD3, DDPG with DDPG). A pair agrees when our IQM"
+        " point estimates are in the paper's order; \"tie within CI\": our two 95% CIs overlap, so our seeds do not"
+        " resolve that order. \"-\": the paper has no number for that config."
+    )
+    out.append("")
+    for env in summary["envs_order"]:
+        e = pc["envs"].get(env)
+        if e is None:
+            continue
+        out += [f"{h}# {env}", ""]
+        if e["note"]:
+            out += [f"Note: {e['note']}.", ""]
+        rows = [
+            [
+                r["config"],
+                str(r["n_runs"]),
+                f"{r['budget']:,}",
+                _fmt_est(r["iqm"]),
+                "-" if r["paper_iqm"] is None else f"{r['paper_iqm']:.2f} ({r['paper_table']})",
+                "-" if r["our_rank"] is None else str(r["our_rank"]),
+                "-" if r["paper_rank"] is None else str(r["paper_rank"]),
+            ]
+            for r in e["rows"]
+        ]
+        header = ["Config", "Seeds", "Budget", f"IQM ({what}) [95% CI]", f"Paper IQM ({_sci(paper['steps'])} steps)"]
+        out += _table(header + ["Our rank", "Paper rank"], rows)
+        out += ["", e["sentence"], "", e["caveat"], ""]
+    return out
 
 
 def replace_between_markers(text: str, block: str, start: str = START_MARKER, end: str = END_MARKER) -> str:

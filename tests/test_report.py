@@ -332,6 +332,11 @@ def test_cli_writes_report_summary_and_pngs(tmp_path, capsys):
     assert "## PandaPush-v3" in md and "## Aggregate across envs" in md and "## Probability of improvement" in md
     assert "| HiER+ [HER] | 4 | 3,000 | " in md
     assert "![PandaPush-v3 learning curves](curves_PandaPush-v3.png)" in md
+    assert "## Against the paper" in md and "| 0.82 (Tab. 4) |" in md
+    slide = s["paper_comparison"]["envs"]["PandaSlide-v3"]
+    assert [r["config"] for r in slide["rows"]] == ["Baseline [HER]", "HiER+ [HER]"]
+    assert slide["pairs"][0]["verdict"] == "agrees"  # ours 0.825 > 0.5, the paper's 0.82 > 0.37
+    assert s["paper_comparison"]["paper"]["steps"] == 500_000
     assert "report:" in capsys.readouterr().out
 
 
@@ -354,6 +359,7 @@ def test_readme_block_replaced_rest_byte_identical(tmp_path):
     block = data[data.index(start) + len(start) : data.index(end)].decode()
     assert "old table" not in block
     assert "### PandaSlide-v3" in block and "HiER+ [HER]" in block
+    assert "### Against the paper" in block and "#### PandaSlide-v3" in block
     assert "](../out/rep/curves_PandaSlide-v3.png)" in block  # image links relative to the README
     assert "\n" not in block.replace("\r\n", "")  # README's CRLF line endings kept
     # running again is idempotent
@@ -417,3 +423,208 @@ def test_cli_subprocess_smoke(tmp_path):
         capture_output=True, text=True, timeout=120,
     )
     assert bad.returncode == 2 and "--pair expects" in bad.stderr
+
+
+# ----------------------------------------------------------------------------- against the paper
+
+PAPER_TXT = "/work/shared/paper/hier-paper.txt"
+
+
+def test_paper_numbers_spot_checks():
+    P = report.PAPER_RESULTS
+    # Table 3 / 4 (Panda-Gym, SAC)
+    assert P["PandaSlide-v3"]["Baseline [HER]"]["iqm"] == 0.37
+    assert P["PandaSlide-v3"]["HiER [HER]"]["iqm"] == 0.81
+    assert P["PandaSlide-v3"]["HiER+ [HER]"]["iqm"] == 0.82
+    assert P["PandaPush-v3"]["HiER+ [HER]"]["iqm"] == 1.00
+    assert P["PandaPickAndPlace-v3"]["HiER+ [HER]"] == {
+        "mean": 0.69, "median": 0.74, "iqm": 0.71, "og": 0.31, "max": 0.90, "std": 0.14
+    }
+    assert P["PandaPush-v3"]["Baseline"]["iqm"] == 0.15 and P["PandaSlide-v3"]["HiER+ [HER & PER]"]["iqm"] == 0.85
+    assert P["PandaSlide-v3"]["ISE [PER]"]["iqm"] == 0.44
+    # Table 6 (Fetch; the paper's -v2 keyed by our -v4 ids)
+    assert P["FetchPush-v4"]["HiER [HER]"]["iqm"] == 0.98 and P["FetchPush-v4"]["Baseline [HER]"]["iqm"] == 0.92
+    assert P["FetchSlide-v4"]["HiER"]["iqm"] == 0.56 and P["FetchPickAndPlace-v4"]["HiER [HER]"]["iqm"] == 0.73
+    assert "FetchPush-v2" not in P and report.PAPER_ENV_NAMES["FetchPush-v4"] == "FetchPush-v2"
+    assert "FetchPush-v2" in report.PAPER_ENV_NOTES["FetchPush-v4"]
+    # Table 7 (PointMaze): "rising from 0.69 to 0.89"
+    assert P["PointMaze-S-v3"]["HiER [HER]"]["iqm"] == 0.89 and P["PointMaze-S-v3"]["Baseline [HER]"]["iqm"] == 0.69
+    assert P["PointMaze-Wall-v3"]["Baseline"]["mean"] == 0.94
+    # Table 9 (TD3 / DDPG), the TD3 HiER+ Std cell is unreadable
+    assert P["PandaPush-v3"]["TD3 HiER+ [HER]"]["iqm"] == 0.94 and P["PandaPush-v3"]["TD3 Baseline [HER]"]["iqm"] == 0.36
+    assert P["PandaSlide-v3"]["DDPG Baseline [HER]"]["iqm"] == 0.56 and P["PandaSlide-v3"]["DDPG HiER+ [HER]"]["iqm"] == 0.68
+    assert P["PandaPush-v3"]["TD3 HiER+ [HER]"]["std"] is None
+    assert report.PAPER_TABLE_OF["PandaSlide-v3"]["TD3 HiER+ [HER]"] == "Tab. 9"
+    assert report.PAPER_TABLE_OF["PandaSlide-v3"]["HiER [HER]"] == "Tab. 4"
+    assert report.PAPER_STEPS == 500_000 and report.PAPER_SEEDS == 10
+
+
+def test_paper_labels_are_report_labels_and_og_is_one_minus_mean():
+    flags = [
+        {"her": her, "per": per, "hier": hier, "ise": ise}
+        for hier in (False, True) for ise in ("none", "self-paced") for her in (False, True) for per in (False, True)
+    ]
+    sixteen = {report.derive_label(f) for f in flags}
+    for env in ("PandaPush-v3", "PandaSlide-v3", "PandaPickAndPlace-v3"):
+        sac = {lbl for lbl, t in report.PAPER_TABLE_OF[env].items() if t == "Tab. 4"}
+        assert sac == sixteen
+        other = set(report.PAPER_RESULTS[env]) - sac
+        assert other == {
+            report.derive_label({"algo": a, "her": True, "hier": h, "ise": "self-paced" if h else "none"})
+            for a in ("td3", "ddpg") for h in (False, True)
+        }
+    four = {"Baseline", "Baseline [HER]", "HiER", "HiER [HER]"}
+    for env in ("FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4", "PointMaze-Wall-v3", "PointMaze-S-v3"):
+        assert set(report.PAPER_RESULTS[env]) == four
+    for env, by_label in report.PAPER_RESULTS.items():
+        for label, col in by_label.items():
+            assert set(col) == set(report.PAPER_COLUMNS)
+            # success rates <= 1, so OG (target 1) = 1 - mean, up to the 2-decimal rounding
+            assert col["og"] == pytest.approx(1 - col["mean"], abs=0.0101), (env, label)
+            assert col["median"] <= col["max"] and col["iqm"] <= col["max"], (env, label)
+
+
+@pytest.mark.skipif(not os.path.isfile(PAPER_TXT), reason="paper text not available")
+def test_paper_numbers_match_the_paper_text():
+    import re
+
+    lines = open(PAPER_TXT, encoding="utf-8").read().splitlines()
+    cell = re.compile(r"-?\d\.\d\d( -?\d\.\d\d)*")
+    for title, table in (("TABLE 4.", "Tab. 4"), ("TABLE 6.", "Tab. 6"), ("TABLE 7.", "Tab. 7"), ("TABLE 9.", "Tab. 9")):
+        start = next(i for i, line in enumerate(lines) if line.startswith(title))
+        rows = report._PAPER_TABLES_RAW[table]["rows"]
+        parsed = []
+        for line in lines[start + 1 :]:
+            cells = [c.strip() for c in line.split("\t") if cell.fullmatch(c.strip())]
+            if len(cells) >= 6:
+                parsed.append(tuple(tuple(float(x) for x in c.split()) for c in cells[:6]))
+            if len(parsed) == len(rows):
+                break
+        for (label, ours), text in zip(rows.items(), parsed):
+            if label == "TD3 HiER+ [HER]":  # Std cell left out (a copy of TD3 Baseline's in the text)
+                assert ours[:5] == text[:5] and ours[5] == (None, None, None)
+            else:
+                assert ours == text, (table, label)
+
+
+def test_competition_ranks():
+    assert report._competition_ranks({"a": 0.5, "b": 0.9, "c": 0.9, "d": 0.1}) == {"b": 1, "c": 1, "a": 3, "d": 4}
+
+
+def _pc(s, env="PandaSlide-v3"):
+    pc = s["paper_comparison"]["envs"][env]
+    return pc, {r["config"]: r for r in pc["rows"]}, {(p["a"], p["b"]): p for p in pc["pairs"]}
+
+
+def test_paper_ordering_agrees(tmp_path):
+    # paper (PandaSlide-v3 IQM): HiER+ [HER] 0.82 > HiER [HER] 0.81 > Baseline [HER] 0.37; ours the same, CIs apart
+    write_seeds(tmp_path, "b", [0.10, 0.12, 0.14, 0.16])
+    write_seeds(tmp_path, "h", [0.50, 0.52, 0.54, 0.56], hier=True)
+    write_seeds(tmp_path, "hp", [0.80, 0.82, 0.84, 0.86], hier=True, ise="self-paced")
+    s = summarize(tmp_path)
+    pc, rows, pairs = _pc(s)
+    assert [(c, r["our_rank"], r["paper_rank"]) for c, r in rows.items()] == [
+        ("Baseline [HER]", 3, 3), ("HiER [HER]", 2, 2), ("HiER+ [HER]", 1, 1)
+    ]
+    assert rows["HiER [HER]"]["paper_iqm"] == 0.81 and rows["HiER [HER]"]["paper_table"] == "Tab. 4"
+    assert rows["HiER [HER]"]["iqm"]["point"] == pytest.approx(0.53)
+    assert rows["HiER [HER]"]["n_runs"] == 4 and rows["HiER [HER]"]["budget"] == 3000
+    assert len(pairs) == 3 and all(p["verdict"] == "agrees" and not p["tie_within_ci"] for p in pairs.values())
+    assert (pc["n_agree"], pc["n_disagree"], pc["n_tie_within_ci"]) == (3, 0, 0)
+    assert "3 agree, 0 disagree; 0 of the 3 are ties" in pc["sentence"]
+    assert pc["sentence"].endswith("HiER+ [HER] > Baseline [HER]: agrees; HiER+ [HER] > HiER [HER]: agrees.")
+    md = report.render_markdown(s)
+    assert "## Against the paper" in md and "### PandaSlide-v3" in md.split("## Against the paper")[1]
+    assert "| HiER [HER] | 4 | 3,000 | 0.530 [" in md and "| 0.81 (Tab. 4) | 2 | 2 |" in md
+    assert "HiER [HER] > Baseline [HER]: agrees" in md
+
+
+def test_paper_ordering_disagrees(tmp_path):
+    write_seeds(tmp_path, "b", [0.80, 0.82, 0.84, 0.86])
+    write_seeds(tmp_path, "h", [0.10, 0.12, 0.14, 0.16], hier=True)
+    s = summarize(tmp_path)
+    pc, rows, pairs = _pc(s)
+    (p,) = pairs.values()
+    assert (p["a"], p["b"]) == ("Baseline [HER]", "HiER [HER]")
+    assert p["paper_order"] == -1 and p["our_order"] == 1
+    assert p["verdict"] == "disagrees" and not p["agrees"] and not p["tie_within_ci"]
+    assert rows["Baseline [HER]"]["our_rank"] == 1 and rows["Baseline [HER]"]["paper_rank"] == 2
+    assert "0 agree, 1 disagrees; 0 of the 1 are ties" in pc["sentence"]
+    assert "HiER [HER] > Baseline [HER]: disagrees." in pc["sentence"]  # paper's order, not resolved as a tie
+
+
+def test_paper_ordering_tie_within_ci(tmp_path):
+    # IQMs 0.50 vs 0.55 in the paper's order, but both CIs contain 0.5 (resamples of mostly 0.5)
+    write_seeds(tmp_path, "b", [0.5, 0.5, 0.5, 0.6])
+    write_seeds(tmp_path, "h", [0.5, 0.5, 0.6, 0.6], hier=True)
+    s = summarize(tmp_path)
+    pc, rows, pairs = _pc(s)
+    (p,) = pairs.values()
+    assert p["our_iqm"] == pytest.approx([0.5, 0.55])
+    assert p["verdict"] == "agrees" and p["tie_within_ci"]
+    b, h = rows["Baseline [HER]"]["iqm"]["ci"], rows["HiER [HER]"]["iqm"]["ci"]
+    assert b[0] <= h[1] and h[0] <= b[1]
+    assert pc["n_tie_within_ci"] == 1 and "1 of the 1 is a tie within our 95% CIs" in pc["sentence"]
+    assert "HiER [HER] > Baseline [HER]: agrees (tie within CI)" in report.render_markdown(s)
+
+
+def test_paper_tie_and_missing_labels_show_dash(tmp_path):
+    # PandaPush-v3: the paper has HiER [HER] = HiER+ [HER] = 1.00; an ablation label and an env it never ran
+    write_seeds(tmp_path, "h", [0.90, 0.92, 0.94, 0.96], env_id="PandaPush-v3", hier=True)
+    write_seeds(tmp_path, "hp", [0.20, 0.22, 0.24, 0.26], env_id="PandaPush-v3", hier=True, ise="self-paced")
+    write_seeds(tmp_path, "abl", [0.5, 0.6], env_id="PandaPush-v3", hier=True, ise="control",
+                config="HiER+ [HER] [ise=control]")
+    write_seeds(tmp_path, "reach", [0.5, 0.6], env_id="PandaReach-v3")
+    s = summarize(tmp_path)
+    pc, rows, pairs = _pc(s, "PandaPush-v3")
+    abl = rows["HiER+ [HER] [ise=control]"]
+    assert abl["paper_iqm"] is None and abl["our_rank"] is None and abl["paper_rank"] is None
+    (p,) = pairs.values()
+    assert p["verdict"] == "paper tie" and p["paper_order"] == 0 and not p["tie_within_ci"]
+    assert rows["HiER [HER]"]["paper_rank"] == rows["HiER+ [HER]"]["paper_rank"] == 1
+    assert "HiER [HER] = HiER+ [HER]: paper tie, ours resolved HiER [HER] > HiER+ [HER]" in pc["sentence"]
+    reach, rrows, rpairs = _pc(s, "PandaReach-v3")
+    assert rpairs == {} and reach["paper_env"] is None and rrows["Baseline [HER]"]["paper_iqm"] is None
+    assert "reports no numbers for PandaReach-v3" in reach["sentence"]
+    md = report.render_markdown(s)
+    assert "| HiER+ [HER] [ise=control] | 2 | 3,000 | 0.550 [0.500, 0.600] | - | - | - |" in md
+    assert "| Baseline [HER] | 2 | 3,000 | 0.550 [0.500, 0.600] | - | - | - |" in md
+
+
+def test_paper_comparison_algorithms_separate_and_run_py_labels(tmp_path):
+    # run.py's config.json says "HiER+ [HER]" for a td3_hier.py run too: the report names it "TD3 HiER+ [HER]"
+    write_seeds(tmp_path, "sac_b", [0.10, 0.12, 0.14, 0.16], config="Baseline [HER]")
+    write_seeds(tmp_path, "td3_b", [0.30, 0.32], algo="td3", config="Baseline [HER]")
+    write_seeds(tmp_path, "td3_h", [0.60, 0.62], algo="td3", hier=True, ise="self-paced", config="HiER+ [HER]")
+    write_seeds(tmp_path, "ddpg_h", [0.7], algo="ddpg", hier=True, ise="self-paced")
+    s = summarize(tmp_path)
+    assert s["configs_order"] == ["Baseline [HER]", "TD3 Baseline [HER]", "TD3 HiER+ [HER]", "DDPG HiER+ [HER]"]
+    assert s["envs"]["PandaSlide-v3"]["Baseline [HER]"]["n_runs"] == 4  # not pooled with the TD3 runs
+    pc, rows, pairs = _pc(s)
+    assert list(pairs) == [("TD3 Baseline [HER]", "TD3 HiER+ [HER]")]  # one algorithm at a time
+    assert pairs[("TD3 Baseline [HER]", "TD3 HiER+ [HER]")]["verdict"] == "agrees"
+    assert rows["TD3 HiER+ [HER]"]["paper_iqm"] == 0.54 and rows["TD3 HiER+ [HER]"]["paper_table"] == "Tab. 9"
+    assert rows["Baseline [HER]"]["our_rank"] == 1 and rows["Baseline [HER]"]["paper_rank"] == 1  # alone in SAC
+    assert rows["DDPG HiER+ [HER]"]["our_rank"] == 1 and rows["DDPG HiER+ [HER]"]["paper_iqm"] == 0.68
+    assert report.config_label({"config": "TD3 HiER+ [HER]", "algo": "td3"}) == "TD3 HiER+ [HER]"
+
+
+def test_paper_caveat_budget_and_seeds(tmp_path):
+    write_seeds(tmp_path, "b", [0.2, 0.4], env_id="FetchPush-v4")
+    write_run(tmp_path, "h/s0", [0.0, 0.9, 0.8, 0.7], env_id="FetchPush-v4", hier=True, seed=0)
+    pc, _, _ = _pc(summarize(tmp_path), "FetchPush-v4")
+    assert pc["caveat"].startswith(
+        "Caveat: our budget is 3,000-4,000 steps (0.6%-0.8% of the paper's 500,000) and our seeds are 1-2 per config"
+        " (the paper's: 10)"
+    )
+    assert pc["paper_env"] == "FetchPush-v2" and "FetchPush-v2" in pc["note"]
+    assert "Note: the paper ran FetchPush-v2" in report.render_markdown(summarize(tmp_path))
+    pcl, _, _ = _pc(summarize(tmp_path, metric="last"), "FetchPush-v4")
+    assert "Our score here is the last evaluation success rate, the paper's the best." in pcl["caveat"]
+
+    full = tmp_path / "full"
+    for seed in range(10):
+        write_run(full, f"b/s{seed}", [0.1, 0.2 + seed / 100], steps=[250_000, 500_000], env_id="FetchPush-v4", seed=seed)
+    pcf, rows, _ = _pc(summarize(full, reps=20), "FetchPush-v4")
+    assert rows["Baseline [HER]"]["budget"] == 500_000 and rows["Baseline [HER]"]["n_runs"] == 10
+    assert pcf["caveat"] == "Caveat: our budget (500,000 steps) and seeds (10) match the paper's."

@@ -13,8 +13,9 @@ from conftest import ROOT, TINY, read_eval, run_script
 # checkpoint is exact. PyBullet keeps solver state across resets that no API restores: a run rebuilds its envs
 # after each periodic checkpoint, so a crash-resume on panda-gym is exact too (tested below); a resume from the
 # checkpoint of a SIGTERM, taken at any episode end, is a faithful continuation there but not bit-identical.
-ARGS = TINY + ["--env-id", "FetchPush-v4", "--hier", "--per", "--ise", "self-paced", "--total-timesteps", "700",
-               "--eval-freq", "100", "--eval-episodes", "2", "--seed", "7", "--checkpoint-freq", "150", "--save-model"]
+BASE = TINY + ["--env-id", "FetchPush-v4", "--hier", "--per", "--ise", "self-paced", "--total-timesteps", "700",
+               "--eval-freq", "100", "--eval-episodes", "2", "--seed", "7"]
+ARGS = BASE + ["--checkpoint-freq", "150", "--save-model"]
 
 
 def final_weights(run_dir):
@@ -91,7 +92,7 @@ def test_crash_resumes_from_last_good_checkpoint(agent, env_id, tmp_path):
 
 @pytest.fixture
 def checkpoint(agent, tmp_path):
-    proc, run_dir = run_script(agent, ARGS[:-2] + ["--checkpoint-freq", "100", "--total-timesteps", "300"], tmp_path)
+    proc, run_dir = run_script(agent, BASE + ["--checkpoint-freq", "100", "--total-timesteps", "300"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return os.path.join(run_dir, "checkpoint.pt")
 
@@ -104,7 +105,7 @@ def checkpoint(agent, tmp_path):
     (["--ise", "control"], "--ise"),
 ])
 def test_resume_refuses_a_changed_configuration(agent, checkpoint, change, flag, tmp_path):
-    args = ARGS[:-2] + ["--checkpoint-freq", "100", "--total-timesteps", "300"] + change + ["--resume", checkpoint]
+    args = BASE + ["--checkpoint-freq", "100", "--total-timesteps", "300"] + change + ["--resume", checkpoint]
     proc, _ = run_script(agent, args, tmp_path, timeout=120)
     assert proc.returncode != 0
     assert "refuses a changed configuration" in proc.stderr and flag in proc.stderr, proc.stderr[-2000:]

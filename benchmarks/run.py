@@ -383,6 +383,8 @@ def run_pool(jobs, workers, term_timeout=120.0, poll=0.05, out=None):
     pending, running, failed, n, k = list(jobs), [], [], len(jobs), 0
     env = child_env()
     old_term = signal.signal(signal.SIGTERM, _interrupt)
+    # explicitly: a runner started in the background (nohup, CI) inherits SIGINT as ignored
+    old_int = signal.signal(signal.SIGINT, _interrupt)
     try:
         while pending or running:
             while pending and len(running) < workers:
@@ -450,6 +452,7 @@ def run_pool(jobs, workers, term_timeout=120.0, poll=0.05, out=None):
         return failed, True
     finally:
         signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -469,6 +469,7 @@ if __name__ == "__main__":
     target_entropy = -float(act_dim)
     agent = {"actor": actor, "qf": qf, "qf_target": qf_target, "q_optimizer": q_optimizer,
              "actor_optimizer": actor_optimizer, "a_optimizer": a_optimizer}
+    targets, sources = list(qf_target.parameters()), list(qf.parameters())
 
     if args.per:  # B_ser
         b_ser = buffers.PrioritizedReplayBuffer(args.buffer_size, obs_dim, act_dim, alpha=args.per_alpha, eps=args.per_eps)
@@ -514,7 +515,7 @@ if __name__ == "__main__":
             a_optimizer.step()
 
         with torch.no_grad():  # polyak averaging of the target critics
-            torch._foreach_lerp_(list(qf_target.parameters()), list(qf.parameters()), args.tau)
+            torch._foreach_lerp_(targets, sources, args.tau)
         return td.detach().abs().mean(0), {"qf_loss": qf_loss.detach(), "actor_loss": actor_loss.detach(),
                                            "qf_values": q.detach().mean(), "alpha": torch.as_tensor(alpha)}
 

@@ -29,6 +29,12 @@ paper's Fetch -v2 tasks are our -v4 ones) and our labels. For every env with run
 sentence that checks every such pair's order (agrees / disagrees, "tie within CI" when our two CIs overlap),
 and a caveat on our budget and seeds vs the paper's; the same is in ``summary.json["paper_comparison"]``.
 
+Matched budget: when the runs of an env reached different steps (a grid still running, runs of different
+``--total-timesteps``), every run of that env is also scored with its evaluations up to the *matched budget*,
+the shortest run's last evaluation step. The per-env section shows that table under the full one
+(``summary.json["matched"]``), and the comparison against the paper uses it, so configs are ordered on equal
+steps rather than a finished run against a half-finished one.
+
 Outputs (in ``--out``): ``report.md``, ``summary.json``, ``curves_<env>.png`` (learning curves),
 ``aggregate_intervals.png``, ``performance_profile.png`` and, when there are pairs,
 ``probability_of_improvement.png``. ``--readme`` replaces the text between
@@ -540,6 +546,83 @@ def curve_grid(runs: Sequence[Run], max_points: int = 200) -> np.ndarray:
 # ----------------------------------------------------------------------------- report building
 
 
+def matched_budget(runs: Sequence[Run]) -> int:
+    """The largest evaluation step that every run of ``runs`` has reached (the shortest run's last one)."""
+    return min(r.last_step for r in runs)
+
+
+def truncate_run(run: Run, step: int) -> Run:
+    """``run`` with its evaluations after ``step`` left out (what it had scored by then)."""
+    keep = run.steps <= step
+    return dataclasses.replace(
+        run, steps=run.steps[keep], success=run.success[keep], returns=run.returns[keep], lengths=run.lengths[keep]
+    )
+
+
+def env_entries(
+    by_label: Dict[str, List[Run]],
+    configs: Sequence[str],
+    metric: str,
+    reps: int,
+    seed: int,
+    notes: Optional[List[str]],
+) -> Dict[str, Any]:
+    """Per-config statistics of one env's runs (each list sorted by seed); problems are appended to ``notes``."""
+    notes = notes if notes is not None else []
+    labels = [c for c in configs if c in by_label]
+    env = by_label[labels[0]][0].env_id
+    scores = {label: np.array([[r.score(metric)] for r in by_label[label]]) for label in labels}
+    points, cis = interval_estimates(scores, per_env_metric_fn, reps, seed)
+    out: Dict[str, Any] = {}
+    for label in labels:
+        group = by_label[label]
+        max_evals = max(r.n_evals for r in group)
+        seeds = [r.seed for r in group]
+        dup = sorted({s for s in seeds if s is not None and seeds.count(s) > 1})
+        if dup:
+            notes.append(f"{env} / {label}: duplicate seeds {dup}")
+        x = scores[label][:, 0]
+        out[label] = {
+            "n_runs": len(group),
+            "seeds": seeds,
+            "budget": int(max(r.last_step for r in group)),
+            "max_evals": int(max_evals),
+            "n_unfinished": sum(not r.finished for r in group),
+            "n_short": sum(r.n_evals < max_evals for r in group),
+            **_metrics_dict(points[label], cis[label]),
+            "max": float(np.max(x)),
+            "std": float(np.std(x)),
+            "mean_best_success": float(np.mean([r.best_success for r in group])),
+            "mean_last_success": float(np.mean([r.last_success for r in group])),
+            "mean_last_return": float(np.nanmean([r.last_return for r in group]))
+            if any(math.isfinite(r.last_return) for r in group)
+            else math.nan,
+            "runs": [
+                {
+                    "path": r.path,
+                    "seed": r.seed,
+                    "n_evals": r.n_evals,
+                    "last_step": r.last_step,
+                    "finished": r.finished,
+                    "short": r.n_evals < max_evals,
+                    "best_success": r.best_success,
+                    "last_success": r.last_success,
+                    "last_return": r.last_return,
+                }
+                for r in group
+            ],
+        }
+        for r in group:
+            if not r.finished or r.n_evals < max_evals:
+                why = []
+                if not r.finished:
+                    why.append("no summary.json")
+                if r.n_evals < max_evals:
+                    why.append(f"{r.n_evals}/{max_evals} evaluations")
+                notes.append(f"{env} / {label} seed {r.seed}: unfinished ({', '.join(why)}) - `{r.path}`")
+    return out
+
+
 def build_summary(
     runs: Sequence[Run],
     metric: str = "best",
@@ -565,64 +648,15 @@ def build_summary(
     envs = sorted(groups)
 
     env_out: Dict[str, Any] = {}
+    matched: Dict[str, Any] = {}
     for env in envs:
-        env_out[env] = {}
-        scores = {}
-        for label in configs:
-            if label not in groups[env]:
-                continue
-            group = sorted(groups[env][label], key=_run_sort_key)
-            groups[env][label] = group
-            scores[label] = np.array([[r.score(metric)] for r in group])
-        points, cis = interval_estimates(scores, per_env_metric_fn, reps, seed)
-        for label in scores:
-            group = groups[env][label]
-            max_evals = max(r.n_evals for r in group)
-            budget = max(r.last_step for r in group)
-            seeds = [r.seed for r in group]
-            dup = sorted({s for s in seeds if s is not None and seeds.count(s) > 1})
-            if dup:
-                notes.append(f"{env} / {label}: duplicate seeds {dup}")
-            x = scores[label][:, 0]
-            entry = {
-                "n_runs": len(group),
-                "seeds": seeds,
-                "budget": int(budget),
-                "max_evals": int(max_evals),
-                "n_unfinished": sum(not r.finished for r in group),
-                "n_short": sum(r.n_evals < max_evals for r in group),
-                **_metrics_dict(points[label], cis[label]),
-                "max": float(np.max(x)),
-                "std": float(np.std(x)),
-                "mean_best_success": float(np.mean([r.best_success for r in group])),
-                "mean_last_success": float(np.mean([r.last_success for r in group])),
-                "mean_last_return": float(np.nanmean([r.last_return for r in group]))
-                if any(math.isfinite(r.last_return) for r in group)
-                else math.nan,
-                "runs": [
-                    {
-                        "path": r.path,
-                        "seed": r.seed,
-                        "n_evals": r.n_evals,
-                        "last_step": r.last_step,
-                        "finished": r.finished,
-                        "short": r.n_evals < max_evals,
-                        "best_success": r.best_success,
-                        "last_success": r.last_success,
-                        "last_return": r.last_return,
-                    }
-                    for r in group
-                ],
-            }
-            env_out[env][label] = entry
-            for r in group:
-                if not r.finished or r.n_evals < max_evals:
-                    why = []
-                    if not r.finished:
-                        why.append("no summary.json")
-                    if r.n_evals < max_evals:
-                        why.append(f"{r.n_evals}/{max_evals} evaluations")
-                    notes.append(f"{env} / {label} seed {r.seed}: unfinished ({', '.join(why)}) - `{r.path}`")
+        for label in groups[env]:
+            groups[env][label] = sorted(groups[env][label], key=_run_sort_key)
+        env_out[env] = env_entries(groups[env], configs, metric, reps, seed, notes)
+        budget = matched_budget([r for g in groups[env].values() for r in g])
+        if any(r.last_step > budget for g in groups[env].values() for r in g):
+            cut = {label: [truncate_run(r, budget) for r in g] for label, g in groups[env].items()}
+            matched[env] = {"budget": budget, "entries": env_entries(cut, configs, metric, reps, seed, None)}
 
     # across envs, per config
     agg_scores, agg_meta = {}, {}
@@ -709,7 +743,14 @@ def build_summary(
         "aggregate": aggregate,
         "probability_of_improvement": poi,
         "performance_profile": profile,
-        "paper_comparison": paper_comparison(env_out, configs, config_args, metric),
+        "matched": matched,
+        "paper_comparison": paper_comparison(
+            {env: matched[env]["entries"] if env in matched else env_out[env] for env in envs},
+            configs,
+            config_args,
+            metric,
+            {env: m["budget"] for env, m in matched.items()},
+        ),
         "notes": notes,
         "images": {},
     }
@@ -740,7 +781,7 @@ def _pair_text(p: Dict[str, Any]) -> str:
     a, b = p["a"], p["b"]
     if p["paper_order"] == 0:
         text = f"{a} = {b}: paper tie"
-        if not p["tie_within_ci"]:
+        if not (p["tie_within_ci"] or p["one_run"]):
             hi, lo = (a, b) if p["our_order"] > 0 else (b, a)
             text += f", ours resolved {hi} > {lo}"
     else:
@@ -748,19 +789,29 @@ def _pair_text(p: Dict[str, Any]) -> str:
         text = f"{hi} > {lo}: {p['verdict']}"
     if p["tie_within_ci"]:
         text += " (tie within CI)"
+    elif p["one_run"]:
+        text += " (one run: not resolved)"
     return text
 
 
 def paper_comparison(
-    env_out: Dict[str, Dict[str, Any]], configs: Sequence[str], config_args: Dict[str, Dict[str, Any]], metric: str
+    env_out: Dict[str, Dict[str, Any]],
+    configs: Sequence[str],
+    config_args: Dict[str, Dict[str, Any]],
+    metric: str,
+    matched_budgets: Optional[Dict[str, int]] = None,
 ) -> Dict[str, Any]:
     """Our per-env IQMs next to the paper's (PAPER_RESULTS), with rank and pairwise-order checks.
+
+    ``env_out`` of an env whose runs reached different budgets should hold the statistics at their matched
+    budget (``matched_budgets[env]``: every run cut at the shortest run's last evaluation), so that configs are
+    ordered on equal steps, not a finished run against one that is halfway.
 
     Ranks and pairs are computed among the configs that both we and the paper have on an env, within one base
     algorithm (SAC configs with SAC configs, TD3 with TD3, ...: the paper's tables rank them separately).
     A pair *agrees* when our IQM point estimates are ordered as the paper's (strictly); pairs the paper has equal
     (same IQM to its 2 decimals) are "paper tie". ``tie_within_ci``: our two 95% CIs overlap, so our seeds do not
-    resolve the order.
+    resolve the order; ``one_run``: one of the two configs has a single run, whose CI [x, x] resolves nothing.
     """
     out: Dict[str, Any] = {}
     for env, entries in env_out.items():
@@ -793,6 +844,8 @@ def paper_comparison(
                             "verdict": verdict,
                             "agrees": verdict == "agrees",
                             "tie_within_ci": _ci_overlap(ea["ci"], eb["ci"]),
+                            # a config with one run has a degenerate CI [x, x]: it cannot resolve an order
+                            "one_run": min(env_out[env][a]["n_runs"], env_out[env][b]["n_runs"]) < 2,
                         }
                     )
         rows = [
@@ -811,6 +864,7 @@ def paper_comparison(
         ]
         counts = {v: sum(p["verdict"] == v for p in pairs) for v in ("agrees", "disagrees", "paper tie")}
         n_tie = sum(p["tie_within_ci"] for p in pairs)
+        n_one = sum(p["one_run"] and not p["tie_within_ci"] for p in pairs)
         if not paper_env:
             sentence = f"The paper reports no numbers for {env}: no ordering to check."
         elif not pairs:
@@ -825,10 +879,16 @@ def paper_comparison(
             if counts["paper tie"]:
                 parts.append(verb(counts["paper tie"], "is tied", "are tied") + " in the paper")
             n = len(pairs)
+            at = ""
+            if env in (matched_budgets or {}):
+                at = f" at the matched budget of {matched_budgets[env]:,} steps"
             sentence = (
-                f"On {env}, our IQM order of the {verb(n, 'pair', 'pairs')} of configs we share with the paper:"
+                f"On {env}{at}, our IQM order of the {verb(n, 'pair', 'pairs')} of configs we share with the paper:"
                 f" {', '.join(parts)}; {n_tie} of the {n} {'is a tie' if n_tie == 1 else 'are ties'} within our 95%"
-                " CIs (not resolved by our seeds): " + "; ".join(_pair_text(p) for p in pairs) + "."
+                " CIs (not resolved by our seeds)"
+                + (f"; {n_one} more {'rests' if n_one == 1 else 'rest'} on one run of a config (a degenerate CI:"
+                   " not resolved either)" if n_one else "")
+                + ": " + "; ".join(_pair_text(p) for p in pairs) + "."
             )
         budgets = [r["budget"] for r in rows]
         seeds = [r["n_runs"] for r in rows]
@@ -844,6 +904,7 @@ def paper_comparison(
         if metric != "best":
             caveat += f" Our score here is the {metric} evaluation success rate, the paper's the best."
         out[env] = {
+            "matched_budget": (matched_budgets or {}).get(env),
             "paper_env": PAPER_ENV_NAMES.get(env),
             "note": PAPER_ENV_NOTES.get(env),
             "rows": rows,
@@ -853,6 +914,7 @@ def paper_comparison(
             "n_disagree": counts["disagrees"],
             "n_paper_tie": counts["paper tie"],
             "n_tie_within_ci": n_tie,
+            "n_one_run": n_one,
             "sentence": sentence,
             "caveat": caveat,
         }
@@ -997,6 +1059,38 @@ def _table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> List[str]:
     return lines
 
 
+def _env_rows(entries: Dict[str, Any], configs: Sequence[str]) -> List[List[str]]:
+    rows = []
+    for label in configs:
+        e = entries.get(label)
+        if e is None:
+            continue
+        seeds = str(e["n_runs"])
+        flags = []
+        if e["n_unfinished"]:
+            flags.append(f"{e['n_unfinished']} unfinished")
+        if e["n_short"]:
+            flags.append(f"{e['n_short']} short")
+        if flags:
+            seeds += " (" + ", ".join(flags) + ")"
+        rows.append(
+            [
+                label,
+                seeds,
+                f"{e['budget']:,}",
+                _fmt_est(e["iqm"]),
+                _fmt_est(e["mean"]),
+                _fmt_est(e["median"]),
+                _fmt_est(e["og"]),
+                _fmt(e["max"]),
+                _fmt(e["std"]),
+                _fmt(e["mean_last_success"]),
+                _fmt(e["mean_last_return"], 2),
+            ]
+        )
+    return rows
+
+
 def render_markdown(summary: Dict[str, Any], image_prefix: str = "", level: int = 2) -> str:
     """Markdown tables (+ image links, each prefixed by ``image_prefix``)."""
     h = "#" * level
@@ -1028,35 +1122,16 @@ def render_markdown(summary: Dict[str, Any], image_prefix: str = "", level: int 
     for env in summary["envs_order"]:
         out.append(f"{h} {env}")
         out.append("")
-        rows = []
-        for label in summary["configs_order"]:
-            e = summary["envs"][env].get(label)
-            if e is None:
-                continue
-            seeds = str(e["n_runs"])
-            flags = []
-            if e["n_unfinished"]:
-                flags.append(f"{e['n_unfinished']} unfinished")
-            if e["n_short"]:
-                flags.append(f"{e['n_short']} short")
-            if flags:
-                seeds += " (" + ", ".join(flags) + ")"
-            rows.append(
-                [
-                    label,
-                    seeds,
-                    f"{e['budget']:,}",
-                    _fmt_est(e["iqm"]),
-                    _fmt_est(e["mean"]),
-                    _fmt_est(e["median"]),
-                    _fmt_est(e["og"]),
-                    _fmt(e["max"]),
-                    _fmt(e["std"]),
-                    _fmt(e["mean_last_success"]),
-                    _fmt(e["mean_last_return"], 2),
-                ]
-            )
-        out += _table(header, rows)
+        out += _table(header, _env_rows(summary["envs"][env], summary["configs_order"]))
+        m = summary.get("matched", {}).get(env)
+        if m:
+            out += [
+                "",
+                f"At the matched budget of {m['budget']:,} steps (the last evaluation that every run of {env} has"
+                " reached; the longer runs' later evaluations left out):",
+                "",
+            ]
+            out += _table(header, _env_rows(m["entries"], summary["configs_order"]))
         curve = summary["images"].get("curves", {}).get(env)
         if curve:
             out += ["", f"![{env} learning curves]({image_prefix}{curve})"]
@@ -1137,7 +1212,9 @@ def _render_paper_comparison(summary: Dict[str, Any], level: int) -> List[str]:
         " Ranks (1 = highest IQM) and pairwise orders are among the configs of an env that both we and the paper"
         " have, within one base algorithm (SAC with SAC, TD3 with TD3, DDPG with DDPG). A pair agrees when our IQM"
         " point estimates are in the paper's order; \"tie within CI\": our two 95% CIs overlap, so our seeds do not"
-        " resolve that order. \"-\": the paper has no number for that config."
+        " resolve that order. \"-\": the paper has no number for that config. Where the runs of an env reached"
+        " different budgets, every run is scored at the matched budget (its evaluations up to the shortest run's"
+        " last one), so that configs are ordered on equal steps."
     )
     out.append("")
     for env in summary["envs_order"]:
@@ -1147,6 +1224,8 @@ def _render_paper_comparison(summary: Dict[str, Any], level: int) -> List[str]:
         out += [f"{h}# {env}", ""]
         if e["note"]:
             out += [f"Note: {e['note']}.", ""]
+        if e.get("matched_budget") is not None:
+            out += [f"Scored at the matched budget of {e['matched_budget']:,} steps.", ""]
         rows = [
             [
                 r["config"],

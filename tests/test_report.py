@@ -613,8 +613,8 @@ def test_paper_caveat_budget_and_seeds(tmp_path):
     write_seeds(tmp_path, "b", [0.2, 0.4], env_id="FetchPush-v4")
     write_run(tmp_path, "h/s0", [0.0, 0.9, 0.8, 0.7], env_id="FetchPush-v4", hier=True, seed=0)
     pc, _, _ = _pc(summarize(tmp_path), "FetchPush-v4")
-    assert pc["caveat"].startswith(
-        "Caveat: our budget is 3,000-4,000 steps (0.6%-0.8% of the paper's 500,000) and our seeds are 1-2 per config"
+    assert pc["caveat"].startswith(  # scored at the matched budget (3,000: the Baseline's runs end there)
+        "Caveat: our budget is 3,000 steps (0.6% of the paper's 500,000) and our seeds are 1-2 per config"
         " (the paper's: 10)"
     )
     assert pc["paper_env"] == "FetchPush-v2" and "FetchPush-v2" in pc["note"]
@@ -628,3 +628,60 @@ def test_paper_caveat_budget_and_seeds(tmp_path):
     pcf, rows, _ = _pc(summarize(full, reps=20), "FetchPush-v4")
     assert rows["Baseline [HER]"]["budget"] == 500_000 and rows["Baseline [HER]"]["n_runs"] == 10
     assert pcf["caveat"] == "Caveat: our budget (500,000 steps) and seeds (10) match the paper's."
+
+
+def test_matched_budget_cuts_every_run_at_the_shortest(tmp_path):
+    # Baseline finished 4 evals and peaked late; HiER is halfway (2 evals). At 2000 steps the Baseline's best is 0.1.
+    write_run(tmp_path, "b/s0", [0.0, 0.1, 0.2, 0.6], seed=0)
+    write_run(tmp_path, "b/s1", [0.1, 0.1, 0.3, 0.7], seed=1)
+    write_run(tmp_path, "h/s0", [0.2, 0.4], seed=0, hier=True, finished=False)
+    write_run(tmp_path, "h/s1", [0.3, 0.5], seed=1, hier=True, finished=False)
+    s = summarize(tmp_path)
+    full, m = s["envs"]["PandaSlide-v3"], s["matched"]["PandaSlide-v3"]
+    assert full["Baseline [HER]"]["mean"]["point"] == pytest.approx(0.65) and full["Baseline [HER]"]["budget"] == 4000
+    assert m["budget"] == 2000
+    mb, mh = m["entries"]["Baseline [HER]"], m["entries"]["HiER [HER]"]
+    assert mb["budget"] == mh["budget"] == 2000
+    assert mb["mean"]["point"] == pytest.approx(0.1) and mb["mean_last_success"] == pytest.approx(0.1)
+    assert mh["mean"]["point"] == pytest.approx(0.45)
+    assert [r["n_evals"] for r in mb["runs"]] == [2, 2]
+    # the paper's order (HiER > Baseline) holds at equal steps, though the full-budget table says otherwise
+    pc, rows, pairs = _pc(s)
+    assert pc["matched_budget"] == 2000
+    assert rows["Baseline [HER]"]["budget"] == 2000 and rows["Baseline [HER]"]["iqm"]["point"] == pytest.approx(0.1)
+    assert pairs[("Baseline [HER]", "HiER [HER]")]["verdict"] == "agrees"
+    assert pc["sentence"].startswith("On PandaSlide-v3 at the matched budget of 2,000 steps, our IQM order")
+    assert pc["caveat"].startswith("Caveat: our budget is 2,000 steps (0.4% of the paper's 500,000)")
+    notes = [n for n in s["notes"] if "unfinished" in n]
+    assert len(notes) == 2  # the matched pass adds no second copy
+    md = report.render_markdown(s)
+    section = md.split("## PandaSlide-v3")[1].split("## Aggregate")[0]
+    assert "At the matched budget of 2,000 steps (the last evaluation that every run of PandaSlide-v3" in section
+    assert "| Baseline [HER] | 2 | 2,000 | 0.100 [" in section and "| Baseline [HER] | 2 | 4,000 | 0.650 [" in section
+    assert "Scored at the matched budget of 2,000 steps." in md.split("## Against the paper")[1]
+
+
+def test_no_matched_table_when_budgets_are_equal(tmp_path):
+    write_seeds(tmp_path, "b", [0.2, 0.4])
+    write_seeds(tmp_path, "h", [0.5, 0.6], hier=True)
+    s = summarize(tmp_path)
+    assert s["matched"] == {}
+    pc, _, _ = _pc(s)
+    assert pc["matched_budget"] is None and pc["sentence"].startswith("On PandaSlide-v3, our IQM order")
+    assert "matched budget of" not in report.render_markdown(s)
+
+
+def test_one_run_per_config_is_not_called_resolved(tmp_path):
+    write_run(tmp_path, "b", [0.1, 0.2])
+    write_run(tmp_path, "h", [0.3, 0.6], hier=True)
+    write_run(tmp_path, "hp", [0.3, 0.5], hier=True, ise="self-paced")
+    pc, _, pairs = _pc(summarize(tmp_path))
+    assert all(p["one_run"] and not p["tie_within_ci"] for p in pairs.values())  # degenerate CIs never overlap
+    assert pc["n_one_run"] == 3
+    assert "0 of the 3 are ties within our 95% CIs (not resolved by our seeds); 3 more rest on one run of a config" in pc["sentence"]
+    assert "HiER+ [HER] > Baseline [HER]: agrees (one run: not resolved)" in pc["sentence"]
+    assert "HiER+ [HER] > HiER [HER]: disagrees (one run: not resolved)" in pc["sentence"]
+    write_run(tmp_path, "b2", [0.1, 0.3], seed=1)
+    write_run(tmp_path, "h2", [0.2, 0.5], seed=1, hier=True)
+    _, _, pairs = _pc(summarize(tmp_path))
+    assert not pairs[("Baseline [HER]", "HiER [HER]")]["one_run"] and pairs[("Baseline [HER]", "HiER+ [HER]")]["one_run"]

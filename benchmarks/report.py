@@ -30,10 +30,11 @@ sentence that checks every such pair's order (agrees / disagrees, "tie within CI
 and a caveat on our budget and seeds vs the paper's; the same is in ``summary.json["paper_comparison"]``.
 
 Matched budget: when the runs of an env reached different steps (a grid still running, runs of different
-``--total-timesteps``), every run of that env is also scored with its evaluations up to the *matched budget*,
-the shortest run's last evaluation step. The per-env section shows that table under the full one
-(``summary.json["matched"]``), and the comparison against the paper uses it, so configs are ordered on equal
-steps rather than a finished run against a half-finished one.
+``--total-timesteps``), the runs of that env are also scored with their evaluations up to the *matched budget*:
+the largest step that at least one run of every config has reached (runs short of it, e.g. a seed that has
+just started, are left out of that table and named in the notes). The per-env section shows that table under
+the full one (``summary.json["matched"]``), and the comparison against the paper uses it, so configs are
+ordered on equal steps rather than a finished run against a half-finished one.
 
 Outputs (in ``--out``): ``report.md``, ``summary.json``, ``curves_<env>.png`` (learning curves),
 ``aggregate_intervals.png``, ``performance_profile.png`` and, when there are pairs,
@@ -546,9 +547,9 @@ def curve_grid(runs: Sequence[Run], max_points: int = 200) -> np.ndarray:
 # ----------------------------------------------------------------------------- report building
 
 
-def matched_budget(runs: Sequence[Run]) -> int:
-    """The largest evaluation step that every run of ``runs`` has reached (the shortest run's last one)."""
-    return min(r.last_step for r in runs)
+def matched_budget(by_label: Dict[str, List[Run]]) -> int:
+    """The largest evaluation step that at least one run of every config has reached."""
+    return min(max(r.last_step for r in group) for group in by_label.values())
 
 
 def truncate_run(run: Run, step: int) -> Run:
@@ -653,10 +654,20 @@ def build_summary(
         for label in groups[env]:
             groups[env][label] = sorted(groups[env][label], key=_run_sort_key)
         env_out[env] = env_entries(groups[env], configs, metric, reps, seed, notes)
-        budget = matched_budget([r for g in groups[env].values() for r in g])
-        if any(r.last_step > budget for g in groups[env].values() for r in g):
-            cut = {label: [truncate_run(r, budget) for r in g] for label, g in groups[env].items()}
-            matched[env] = {"budget": budget, "entries": env_entries(cut, configs, metric, reps, seed, None)}
+        budget = matched_budget(groups[env])
+        if any(r.last_step != budget for g in groups[env].values() for r in g):
+            cut = {label: [truncate_run(r, budget) for r in g if r.last_step >= budget] for label, g in groups[env].items()}
+            left_out = [(label, r) for label, g in groups[env].items() for r in g if r.last_step < budget]
+            for label, r in left_out:
+                notes.append(
+                    f"{env} / {label} seed {r.seed}: left out of the matched-budget table ({r.last_step:,} of"
+                    f" {budget:,} steps)"
+                )
+            matched[env] = {
+                "budget": budget,
+                "n_left_out": len(left_out),
+                "entries": env_entries(cut, configs, metric, reps, seed, None),
+            }
 
     # across envs, per config
     agg_scores, agg_meta = {}, {}
@@ -804,7 +815,7 @@ def paper_comparison(
     """Our per-env IQMs next to the paper's (PAPER_RESULTS), with rank and pairwise-order checks.
 
     ``env_out`` of an env whose runs reached different budgets should hold the statistics at their matched
-    budget (``matched_budgets[env]``: every run cut at the shortest run's last evaluation), so that configs are
+    budget (``matched_budgets[env]``: the largest step a run of every config reached), so that configs are
     ordered on equal steps, not a finished run against one that is halfway.
 
     Ranks and pairs are computed among the configs that both we and the paper have on an env, within one base
@@ -1127,8 +1138,10 @@ def render_markdown(summary: Dict[str, Any], image_prefix: str = "", level: int 
         if m:
             out += [
                 "",
-                f"At the matched budget of {m['budget']:,} steps (the last evaluation that every run of {env} has"
-                " reached; the longer runs' later evaluations left out):",
+                f"At the matched budget of {m['budget']:,} steps (the largest step that a run of every config of"
+                f" {env} has reached; later evaluations left out"
+                + (f", and {m['n_left_out']} shorter run(s), see the notes" if m["n_left_out"] else "")
+                + "):",
                 "",
             ]
             out += _table(header, _env_rows(m["entries"], summary["configs_order"]))
@@ -1213,8 +1226,8 @@ def _render_paper_comparison(summary: Dict[str, Any], level: int) -> List[str]:
         " have, within one base algorithm (SAC with SAC, TD3 with TD3, DDPG with DDPG). A pair agrees when our IQM"
         " point estimates are in the paper's order; \"tie within CI\": our two 95% CIs overlap, so our seeds do not"
         " resolve that order. \"-\": the paper has no number for that config. Where the runs of an env reached"
-        " different budgets, every run is scored at the matched budget (its evaluations up to the shortest run's"
-        " last one), so that configs are ordered on equal steps."
+        " different budgets, the runs are scored at the matched budget (their evaluations up to the largest step that"
+        " a run of every config has reached), so that configs are ordered on equal steps."
     )
     out.append("")
     for env in summary["envs_order"]:

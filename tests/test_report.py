@@ -656,7 +656,7 @@ def test_matched_budget_cuts_every_run_at_the_shortest(tmp_path):
     assert len(notes) == 2  # the matched pass adds no second copy
     md = report.render_markdown(s)
     section = md.split("## PandaSlide-v3")[1].split("## Aggregate")[0]
-    assert "At the matched budget of 2,000 steps (the last evaluation that every run of PandaSlide-v3" in section
+    assert "At the matched budget of 2,000 steps (the largest step that a run of every config of PandaSlide-v3" in section
     assert "| Baseline [HER] | 2 | 2,000 | 0.100 [" in section and "| Baseline [HER] | 2 | 4,000 | 0.650 [" in section
     assert "Scored at the matched budget of 2,000 steps." in md.split("## Against the paper")[1]
 
@@ -685,3 +685,19 @@ def test_one_run_per_config_is_not_called_resolved(tmp_path):
     write_run(tmp_path, "h2", [0.2, 0.5], seed=1, hier=True)
     _, _, pairs = _pc(summarize(tmp_path))
     assert not pairs[("Baseline [HER]", "HiER [HER]")]["one_run"] and pairs[("Baseline [HER]", "HiER+ [HER]")]["one_run"]
+
+
+def test_matched_budget_leaves_out_a_run_that_has_just_started(tmp_path):
+    # seed 2 of the Baseline has one evaluation: it must not drag the matched budget down to 1000 steps
+    write_run(tmp_path, "b/s0", [0.0, 0.1, 0.2, 0.6], seed=0)
+    write_run(tmp_path, "b/s1", [0.1, 0.1, 0.3, 0.7], seed=1)
+    write_run(tmp_path, "b/s2", [0.9], seed=2, finished=False)
+    write_run(tmp_path, "h/s0", [0.2, 0.4, 0.5], seed=0, hier=True, finished=False)
+    s = summarize(tmp_path)
+    m = s["matched"]["PandaSlide-v3"]
+    assert m["budget"] == 3000 and m["n_left_out"] == 1
+    assert m["entries"]["Baseline [HER]"]["seeds"] == [0, 1] and m["entries"]["Baseline [HER]"]["mean"]["point"] == pytest.approx(0.25)
+    assert m["entries"]["HiER [HER]"]["mean"]["point"] == pytest.approx(0.5)
+    assert s["envs"]["PandaSlide-v3"]["Baseline [HER]"]["n_runs"] == 3  # the full table keeps it
+    assert "PandaSlide-v3 / Baseline [HER] seed 2: left out of the matched-budget table (1,000 of 3,000 steps)" in s["notes"]
+    assert "and 1 shorter run(s), see the notes" in report.render_markdown(s)

@@ -1064,6 +1064,11 @@ def _fmt_est(e: Dict[str, Any], digits: int = 3) -> str:
     return f"{_fmt(e['point'], digits)} [{_fmt(e['ci'][0], digits)}, {_fmt(e['ci'][1], digits)}]"
 
 
+def _fmt_metrics(e: Dict[str, Any]) -> List[str]:
+    """IQM, mean, median and OG of one entry, each as 'point [low, high]'."""
+    return [_fmt_est(e[k]) for k in METRIC_KEYS]
+
+
 def _table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> List[str]:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
     lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
@@ -1089,10 +1094,7 @@ def _env_rows(entries: Dict[str, Any], configs: Sequence[str]) -> List[List[str]
                 label,
                 seeds,
                 f"{e['budget']:,}",
-                _fmt_est(e["iqm"]),
-                _fmt_est(e["mean"]),
-                _fmt_est(e["median"]),
-                _fmt_est(e["og"]),
+                *_fmt_metrics(e),
                 _fmt(e["max"]),
                 _fmt(e["std"]),
                 _fmt(e["mean_last_success"]),
@@ -1165,10 +1167,7 @@ def render_markdown(summary: Dict[str, Any], image_prefix: str = "", level: int 
                 label,
                 str(a["n_envs"]),
                 str(a["runs_per_env"]),
-                _fmt_est(a["iqm"]),
-                _fmt_est(a["mean"]),
-                _fmt_est(a["median"]),
-                _fmt_est(a["og"]),
+                *_fmt_metrics(a),
                 _fmt(a["mean_last_success"]),
             ]
         )

@@ -1,0 +1,46 @@
+"""The README's results block is what benchmarks/report.py makes from the committed runs, and those runs exist."""
+
+import glob
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("rliable", reason="benchmark deps not installed: pip install -r benchmarks/requirements.txt")
+pytest.importorskip("matplotlib", reason="benchmark deps not installed: pip install -r benchmarks/requirements.txt")
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RUNS = os.path.join("benchmarks", "results", "runs")
+START, END = "<!-- results:start -->", "<!-- results:end -->"
+
+
+def results_block(path):
+    text = open(path).read()
+    assert text.count(START) == 1 and text.count(END) == 1, f"{path}: one pair of results markers expected"
+    block = text[text.index(START) + len(START) : text.index(END)]
+    # image links depend on where the README lies relative to the figures; --no-plots drops them
+    return [line for line in block.splitlines() if line.strip() and not line.startswith("![")]
+
+
+def test_committed_runs_have_eval_and_args():
+    run_dirs = sorted(os.path.dirname(p) for p in glob.glob(os.path.join(ROOT, RUNS, "**", "eval.csv"), recursive=True))
+    assert run_dirs, f"no committed runs under {RUNS}"
+    for d in run_dirs:
+        args = json.load(open(os.path.join(d, "args.json")))
+        assert {"env_id", "seed", "total_timesteps"} <= set(args), d
+        assert os.path.basename(d).endswith(f"__s{args['seed']}"), d
+        lines = open(os.path.join(d, "eval.csv")).read().split()
+        assert len(lines) >= 2, f"{d}: eval.csv has no evaluations"
+
+
+def test_readme_results_block_is_the_report_of_committed_runs(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text(open(os.path.join(ROOT, "README.md")).read())
+    cmd = [sys.executable, "benchmarks/report.py", RUNS, "--out", str(tmp_path / "out"), "--readme", str(readme), "--no-plots"]
+    subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
+    assert results_block(readme) == results_block(os.path.join(ROOT, "README.md")), (
+        "README results block is stale: rerun python benchmarks/report.py benchmarks/results/runs "
+        "--out benchmarks/results/report --readme README.md"
+    )

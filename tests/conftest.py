@@ -1,5 +1,6 @@
 """Shared helpers: run a training script as a subprocess, the way a user does."""
 import csv
+import importlib.util
 import os
 import subprocess
 import sys
@@ -8,6 +9,18 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 AGENTS = [s for s in ("sac_hier.py", "td3_hier.py", "ddpg_hier.py") if os.path.exists(os.path.join(ROOT, s))]
+
+def load_benchmark(name):
+    """Import benchmarks/{name}.py (not a package) once, as module hier_{name}."""
+    key = f"hier_{name}"
+    if key not in sys.modules:
+        spec = importlib.util.spec_from_file_location(key, os.path.join(ROOT, "benchmarks", f"{name}.py"))
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[key] = module
+        spec.loader.exec_module(module)
+    return sys.modules[key]
+
+
 # a tiny, fast budget: small networks and batches, few steps, short evaluations
 TINY = ["--total-timesteps", "300", "--learning-starts", "100", "--eval-freq", "150", "--eval-episodes", "1",
         "--batch-size", "32", "--hidden-dim", "32", "--update-every", "25", "--buffer-size", "20000",

@@ -7,13 +7,14 @@ import subprocess
 import sys
 
 import pytest
+from conftest import ROOT, load_benchmark
 
 pytest.importorskip("rliable", reason="benchmark deps not installed: pip install -r benchmarks/requirements.txt")
 pytest.importorskip("matplotlib", reason="benchmark deps not installed: pip install -r benchmarks/requirements.txt")
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+report = load_benchmark("report")
 RUNS = os.path.join("benchmarks", "results", "runs")
-START, END = "<!-- results:start -->", "<!-- results:end -->"
+START, END = report.START_MARKER, report.END_MARKER
 
 
 def results_block(path):

@@ -1,22 +1,18 @@
 """Tests of benchmarks/report.py on synthetic run folders with known answers."""
 
-import importlib.util
 import json
 import os
 import sys
 
 import numpy as np
 import pytest
+from conftest import ROOT, load_benchmark
 
 pytest.importorskip("rliable", reason="benchmark deps not installed: pip install -r benchmarks/requirements.txt")
 pytest.importorskip("matplotlib", reason="benchmark deps not installed: pip install -r benchmarks/requirements.txt")
 scipy_stats = pytest.importorskip("scipy.stats")
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-_spec = importlib.util.spec_from_file_location("hier_report", os.path.join(ROOT, "benchmarks", "report.py"))
-report = importlib.util.module_from_spec(_spec)
-sys.modules["hier_report"] = report
-_spec.loader.exec_module(report)
+report = load_benchmark("report")
 
 REPS = 200
 

@@ -311,6 +311,18 @@ class Episode:
     def __len__(self) -> int:
         return self.n
 
+    def her_eligible(self, truncated: bool, only_truncated: bool = True, min_move: float = 0.01) -> bool:
+        """Whether HER relabels this episode (the authors' protocol, SPEC section 7): with ``only_truncated``,
+        only an episode that ended by the time limit (``truncated``), not a terminated (successful) one; and
+        only if the achieved goal moved more than ``min_move`` in the x-y plane between the observations of
+        the first and the last step (as the authors compare them; ``min_move`` 0: no state check)."""
+        if min_move < 0:
+            raise ValueError(f"min_move must be >= 0, got {min_move}")
+        if self.n == 0 or (only_truncated and not truncated):
+            return False
+        xy = self.achieved_goal[[0, self.n - 1], :2]
+        return min_move == 0 or bool(np.linalg.norm(xy[1] - xy[0]) > min_move)
+
     @property
     def ret(self) -> float:
         """Undiscounted return R = sum of the rewards, compared with lambda by HiER."""
@@ -420,8 +432,8 @@ class HighlightBuffer(ReplayBuffer):
         return bool(stored)
 
     def n_hier(self, batch_size: int) -> int:
-        """Rows of a batch drawn from B_hier (Alg. 1 lines 2 and 30); 0 while empty."""
-        return int(round(self.xi * batch_size)) if self.size > 0 else 0
+        """Rows of a batch drawn from B_hier (Alg. 1 lines 2 and 30): int(xi * n) as the authors; 0 while empty."""
+        return int(self.xi * batch_size) if self.size > 0 else 0
 
     def update_xi(self, td_ser_mean: float, td_hier_mean: float) -> float:
         """Alg. 1 line 29: prioritized xi from the mean |TD| of each part of the last batch."""

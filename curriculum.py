@@ -169,6 +169,11 @@ def env_family(env) -> str | None:
     return None
 
 
+def success_key(env) -> str:
+    """The info key of success: PointMaze says "success", panda-gym and Fetch "is_success"."""
+    return "success" if env_family(env) == "maze" else "is_success"
+
+
 def _vectorised(fn):
     """fn(achieved_goal, desired_goal) on (n, g) arrays -> float32 (n,); row by row where fn is not vectorised."""
 
@@ -189,8 +194,11 @@ def _never(achieved_goal, desired_goal):
     return np.zeros(len(achieved_goal), dtype=np.float32)
 
 
-def goal_env_functions(env):
-    """(compute_reward, compute_terminated, success_key) of a goal env; both functions map (n, g), (n, g) -> (n,)."""
+def goal_env_functions(env, success_ends_episode: bool = True):
+    """(compute_reward, compute_terminated, success_key) of a goal env; both functions map (n, g), (n, g) -> (n,).
+
+    ``success_ends_episode`` (the authors' protocol): a success is terminal on every family, so HER's relabelled
+    terminated flag is the success test; otherwise Fetch and continuing mazes never terminate (their own rule)."""
     space = env.observation_space
     keys = {"observation", "achieved_goal", "desired_goal"}
     env_id = env.spec.id if env.spec is not None else str(env)
@@ -201,32 +209,45 @@ def goal_env_functions(env):
     except AttributeError:
         raise ValueError(f"--env-id {env_id!r} is not a goal env: it has no compute_reward") from None
     compute_reward = _vectorised(lambda ag, dg: env_reward(ag, dg, {}))
-    family, u = env_family(env), env.unwrapped
+    family, u, key = env_family(env), env.unwrapped, success_key(env)
 
     if family == "panda":  # RobotTaskEnv.step: terminated = task.is_success(achieved, desired)
-        return compute_reward, _vectorised(u.task.is_success), "is_success"
-    if family == "fetch":  # Fetch tasks are continuing: compute_terminated is always False
-        return compute_reward, _never, "is_success"
+        return compute_reward, _vectorised(u.task.is_success), key
+    if family == "fetch":  # Fetch tasks are continuing: terminated only by SuccessEndsEpisode
+        return compute_reward, _vectorised(u._is_success) if success_ends_episode else _never, key
     if family == "maze":  # MazeEnv.compute_terminated: episodic tasks end when |achieved - desired| <= 0.45
-        if u.continuing_task:
-            return compute_reward, _never, "success"
+        if u.continuing_task and not success_ends_episode:
+            return compute_reward, _never, key
 
-        def maze_terminated(achieved_goal, desired_goal):
+        def maze_terminated(achieved_goal, desired_goal):  # = MazeEnv's success test
             d = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
             return (d <= MAZE_GOAL_RADIUS).astype(np.float32)
 
-        return compute_reward, maze_terminated, "success"
+        return compute_reward, maze_terminated, key
 
     try:  # any other goal env: its own compute_terminated, one row at a time
         env_terminated = env.get_wrapper_attr("compute_terminated")
     except AttributeError:
-        return compute_reward, _never, "is_success"
+        return compute_reward, _never, key
 
     def compute_terminated(achieved_goal, desired_goal):
         rows = zip(np.asarray(achieved_goal), np.asarray(desired_goal))
         return np.array([bool(env_terminated(a, d, {})) for a, d in rows], dtype=np.float32)
 
-    return compute_reward, compute_terminated, "is_success"
+    return compute_reward, compute_terminated, key
+
+
+class SuccessEndsEpisode(gym.Wrapper):
+    """terminated = terminated or success (authors' protocol: their Fetch wrapper ends episodes on success;
+    panda-gym and the paper's episodic mazes already do). Truncation by the time limit is unchanged."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.success_key = success_key(env)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, bool(terminated or info.get(self.success_key, False)), truncated, info
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -290,8 +311,10 @@ class E2HISEWrapper(gym.Wrapper):
 
     Per family (the env's own attributes are scaled only during reset and restored right after; at c = 1
     nothing is touched, so mu_0 is exactly the env's own):
-    * panda-gym: task.obj_range_low/high and task.goal_range_low/high shrink around their midpoints by c;
-      panda-gym then samples with its own rules (e.g. PickAndPlace's 30 % table goals). Robot start unchanged.
+    * panda-gym: task.obj_range_low/high and task.goal_range_low/high shrink by c around the authors' centres:
+      the midpoint in x-y and, for tasks with an object, the table in z (the low end of the z range), so at c = 0
+      the goal lies on the object and PickAndPlace's goal height range [0, 0.2 c] grows with c. panda-gym then
+      samples with its own rules (e.g. PickAndPlace's 30 % table goals). Robot start unchanged.
     * Fetch: obj_range and target_range scale by c, and so does the object's minimum distance to the gripper.
     * PointMaze: goal and reset cells are drawn among the ceil(c n) cells nearest the centroid of their set
       (reset never in the goal's cell), and the jitter position_noise_range scales by c.
@@ -330,12 +353,15 @@ class E2HISEWrapper(gym.Wrapper):
         """A context in which the unwrapped env samples from mu_0(c)."""
         u = self.env.unwrapped
         if self.family == "panda":
-            ranges = {}
+            ranges, has_object = {}, hasattr(u.task, "obj_range_low")
             for low_name, high_name in PANDA_RANGES:
                 if hasattr(u.task, low_name) and hasattr(u.task, high_name):
                     low, high = np.asarray(getattr(u.task, low_name)), np.asarray(getattr(u.task, high_name))
-                    mid, half = (low + high) / 2, (high - low) / 2
-                    ranges[low_name], ranges[high_name] = mid - c * half, mid + c * half
+                    centre = (low + high) / 2
+                    if has_object:
+                        centre[2:] = low[2:]  # the authors' centre: on the table, so the goal starts on the object
+                    ranges[low_name] = centre - c * (centre - low)
+                    ranges[high_name] = centre + c * (high - centre)
             return _patched(u.task, **ranges)
 
         if self.family == "fetch":

@@ -59,6 +59,8 @@ class Args:
     # Algorithm specific arguments
     env_id: str = "PandaSlide-v3"
     """the id of the goal-conditioned environment"""
+    success_ends_episode: bool = True
+    """end an episode at its first successful step, on every family (Fetch alone never does; authors' runs)"""
     total_timesteps: int = 500_000
     """total env steps of the experiment (T_total)"""
     buffer_size: int = 1_000_000
@@ -69,8 +71,10 @@ class Args:
     """target network polyak coefficient"""
     batch_size: int = 256
     """the batch size n of each update (B_ser part + B_hier part)"""
-    learning_starts: int = 1000
-    """env steps of uniform-random actions before learning starts"""
+    random_steps: int = 1000
+    """env steps of uniform-random actions before the policy acts (authors: start_steps)"""
+    learning_starts: int = 100
+    """env step from which gradient updates run, while actions may still be random (authors: update_after)"""
     update_every: int = 50
     """env steps between update phases; each phase does `update_every` gradient updates"""
     policy_lr: float = 1e-3
@@ -97,6 +101,10 @@ class Args:
     """HER goal selection strategy"""
     her_k: int = 4
     """virtual transitions per real transition (k)"""
+    her_only_truncated: bool = True
+    """relabel only episodes that ended by the time limit: a success gets no virtual transitions (authors' runs)"""
+    her_min_move: float = 0.01
+    """relabel only episodes whose achieved goal moved more than this in x-y (0: every episode; authors' runs)"""
 
     # PER: prioritized experience replay of B_ser (Algorithm 1 line 28)
     per: bool = False
@@ -104,7 +112,9 @@ class Args:
     per_alpha: float = 0.6
     """PER priority exponent alpha"""
     per_beta0: float = 0.4
-    """PER importance-sampling exponent beta, annealed linearly to 1 over training"""
+    """PER importance-sampling exponent beta at t = 0, annealed linearly to 1"""
+    per_beta_z_sat: float = 0.8
+    """share of total timesteps after which PER beta = 1 (authors' runs)"""
     per_eps: float = 1e-6
     """PER priority offset epsilon"""
 
@@ -143,6 +153,8 @@ class Args:
     """lower clip of the prioritized xi"""
     hier_xi_max: float = 0.9
     """upper clip of the prioritized xi"""
+    hier_include_eval: bool = True
+    """offer every evaluation episode to B_hier too, with the same lambda test (never to B_ser; authors' runs)"""
 
     # E2H-ISE: easy-to-hard initial state entropy curriculum (Section IV-B); HiER+ = HiER + ISE
     ise: Literal["none", "predefined", "self-paced", "control", "control-adaptive"] = "none"
@@ -169,11 +181,13 @@ class Args:
     """control-adaptive: number of last eval success rates averaged in Eq. 7"""
 
 
-def make_env(env_id, seed, ise=False, video_dir=None):
+def make_env(env_id, seed, success_ends, ise=False, video_dir=None):
     """One goal-conditioned env; E2H-ISE wraps the training env only (evaluation keeps mu_0, c = 1)."""
     env = gym.make(env_id, render_mode="rgb_array") if video_dir else gym.make(env_id)
     if video_dir:
         env = gym.wrappers.RecordVideo(env, video_dir, episode_trigger=lambda e: True, disable_logger=True)
+    if success_ends:
+        env = curriculum.SuccessEndsEpisode(env)
     if ise:
         env = curriculum.E2HISEWrapper(env)
     env.action_space.seed(seed)
@@ -252,6 +266,8 @@ def validate(args):
                         ("--hidden-dim", args.hidden_dim), ("--log-freq", args.log_freq)]:
         check(value >= 1, f"{flag} must be >= 1, got {value}")
     check(args.learning_starts >= 0, f"--learning-starts must be >= 0, got {args.learning_starts}")
+    check(args.random_steps >= 0, f"--random-steps must be >= 0, got {args.random_steps}")
+    check(args.her_min_move >= 0, f"--her-min-move must be >= 0, got {args.her_min_move}")
     check(args.checkpoint_freq >= 0, f"--checkpoint-freq must be >= 0, got {args.checkpoint_freq}")
     check(args.gamma is None or 0.0 <= args.gamma <= 1.0, f"--gamma must be in [0, 1], got {args.gamma}")
     for flag, value in [("--tau", args.tau), ("--hier-xi", args.hier_xi), ("--hier-xi-alpha", args.hier_xi_alpha),
@@ -260,9 +276,10 @@ def validate(args):
                         ("--ise-psi-low", args.ise_psi_low), ("--ise-psi-high", args.ise_psi_high),
                         ("--ise-psi", args.ise_psi), ("--ise-psi-shift", args.ise_psi_shift),
                         ("--ise-psi-max", args.ise_psi_max), ("--per-alpha", args.per_alpha),
-                        ("--per-beta0", args.per_beta0)]:
+                        ("--per-beta0", args.per_beta0), ("--per-beta-z-sat", args.per_beta_z_sat)]:
         check(0.0 <= value <= 1.0, f"{flag} must be in [0, 1], got {value}")
-    check(args.hier_lambda_z_sat > 0 and args.ise_z_sat > 0, "--hier-lambda-z-sat and --ise-z-sat must be > 0")
+    check(min(args.hier_lambda_z_sat, args.ise_z_sat, args.per_beta_z_sat) > 0,
+          "--hier-lambda-z-sat, --ise-z-sat and --per-beta-z-sat must be > 0")
     check(args.ise_delta is None or 0.0 < args.ise_delta <= 1.0, f"--ise-delta must be in (0, 1], got {args.ise_delta}")
     check(args.hier_xi_min <= args.hier_xi_max, "--hier-xi-min must be <= --hier-xi-max")
     check(args.ise_psi_low <= args.ise_psi_high, "--ise-psi-low must be <= --ise-psi-high")
@@ -362,17 +379,25 @@ def reset_seed(rng):
     return int(rng.integers(2**31))
 
 
-def evaluate(actor, eval_env, n_episodes, success_key, device, rng):
+def evaluate(actor, eval_env, n_episodes, success_key, device, rng, b_hier=None, episode=None, global_step=0):
     """Deterministic episodes on the separate c = 1 env (Algorithm 1 lines 32-34).
-    Success = the last step of the episode reports success."""
+    Success = the last step of the episode reports success. Given b_hier (authors' protocol), every episode,
+    recorded in the spare episode buffer `episode`, is offered to B_hier with the same lambda test."""
     successes, returns, lengths = [], [], []
     for _ in range(n_episodes):
         o, _ = eval_env.reset(seed=reset_seed(rng))
         done, ret, length, info = False, 0.0, 0, {}
         while not done:
             action = actor.act(torch.as_tensor(flat(o), device=device), deterministic=True)
-            o, r, terminated, truncated, info = eval_env.step(action)
+            next_o, r, terminated, truncated, info = eval_env.step(action)
+            if b_hier is not None:
+                episode.add(o["observation"], o["achieved_goal"], o["desired_goal"], action, r,
+                            next_o["observation"], next_o["achieved_goal"], terminated)
+            o = next_o
             ret, length, done = ret + float(r), length + 1, terminated or truncated
+        if b_hier is not None:
+            b_hier.store_episode(episode.transitions(), episode.ret, global_step)  # lambda < R, as in training
+            episode.clear()
         successes.append(float(info[success_key]))
         returns.append(ret)
         lengths.append(length)
@@ -385,11 +410,11 @@ if __name__ == "__main__":
 
     # TRY NOT TO MODIFY: envs, resolved defaults, logging
     try:
-        env = make_env(args.env_id, args.seed, ise=args.ise != "none")
+        env = make_env(args.env_id, args.seed, args.success_ends_episode, ise=args.ise != "none")
     except (gym.error.Error, ValueError, TypeError) as e:
         sys.exit(f"error: cannot build --env-id {args.env_id!r} with --ise {args.ise}: {e}")
     try:
-        compute_reward, compute_terminated, success_key = curriculum.goal_env_functions(env)
+        compute_reward, compute_terminated, success_key = curriculum.goal_env_functions(env, args.success_ends_episode)
     except ValueError as e:
         sys.exit(f"error: {e}")
     H = env.spec.max_episode_steps
@@ -418,7 +443,8 @@ if __name__ == "__main__":
         run_name = args.run_name or f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
         run_dir = os.path.join(args.runs_dir, run_name)
     ckpt_path = os.path.join(run_dir, "checkpoint.pt")
-    eval_env = make_env(args.env_id, args.seed + 1, video_dir=f"videos/{run_name}" if args.capture_video else None)
+    video_dir = f"videos/{run_name}" if args.capture_video else None
+    eval_env = make_env(args.env_id, args.seed + 1, args.success_ends_episode, video_dir=video_dir)
 
     os.makedirs(run_dir, exist_ok=True)
     if not ckpt:
@@ -485,6 +511,7 @@ if __name__ == "__main__":
             ama_w=args.hier_ama_w, xi_mode=args.hier_xi_mode, xi=args.hier_xi, xi_alpha=args.hier_xi_alpha,
             xi_min=args.hier_xi_min, xi_max=args.hier_xi_max)
     episode = buffers.Episode(H, obs_space["observation"].shape[0], goal_dim, act_dim)  # E
+    eval_episode = buffers.Episode(H, obs_space["observation"].shape[0], goal_dim, act_dim)  # empty between evals
 
     def update(data):
         """One SAC update on a mixed batch D = D_ser + D_hier (Algorithm 1 line 27). Returns |TD| per row
@@ -551,7 +578,7 @@ if __name__ == "__main__":
 
     # TRY NOT TO MODIFY: start the game
     start_time = log_time = time.time()
-    log_step, losses, need_reset = start_step - 1, None, True
+    log_step, losses, need_reset, beta = start_step - 1, None, True, args.per_beta0
     for global_step in range(start_step, args.total_timesteps + 1):
         if need_reset:  # Algorithm 1 lines 6 and 21: s <- mu_0(c_j)
             if stop or (args.checkpoint_freq and global_step - 1 - last_ckpt_step >= args.checkpoint_freq):
@@ -568,8 +595,8 @@ if __name__ == "__main__":
                     action_rng = env.action_space.np_random.bit_generator.state
                     env.close()
                     eval_env.close()
-                    env = make_env(args.env_id, args.seed, ise=args.ise != "none")
-                    eval_env = make_env(args.env_id, args.seed + 1, video_dir=f"videos/{run_name}" if args.capture_video else None)
+                    env = make_env(args.env_id, args.seed, args.success_ends_episode, ise=args.ise != "none")
+                    eval_env = make_env(args.env_id, args.seed + 1, args.success_ends_episode, video_dir=video_dir)
                     env.action_space.np_random.bit_generator.state = action_rng
                 if stop:
                     writer.close()
@@ -583,7 +610,7 @@ if __name__ == "__main__":
             need_reset = False
 
         # ALGO LOGIC: collect data (Algorithm 1 lines 8-11)
-        if global_step <= args.learning_starts:
+        if global_step <= args.random_steps:
             action = env.action_space.sample()
         else:
             action = actor.act(torch.as_tensor(flat(o), device=device))
@@ -595,7 +622,8 @@ if __name__ == "__main__":
         if terminated or truncated:  # Algorithm 1 lines 12-22
             real = episode.transitions()
             b_ser.add(*real)  # line 13
-            if args.her:  # line 14
+            # line 14; authors' protocol: only episodes cut by the time limit, only if the achieved goal moved
+            if args.her and episode.her_eligible(truncated, args.her_only_truncated, args.her_min_move):
                 b_ser.add(*episode.her_transitions(args.her_strategy, args.her_k, rng, compute_reward, compute_terminated))
             if b_hier is not None:  # lines 15-18: store E in B_hier if lambda_j < R
                 b_hier.store_episode(real, episode.ret, global_step)
@@ -609,8 +637,8 @@ if __name__ == "__main__":
             need_reset = True
 
         # ALGO LOGIC: training (Algorithm 1 lines 23-31)
-        if global_step > args.learning_starts and global_step % args.update_every == 0 and len(b_ser) > 0:
-            beta = args.per_beta0 + (1.0 - args.per_beta0) * min(1.0, global_step / args.total_timesteps)
+        if global_step >= args.learning_starts and global_step % args.update_every == 0 and len(b_ser) > 0:
+            beta = args.per_beta0 + (1.0 - args.per_beta0) * min(1.0, global_step / (args.per_beta_z_sat * args.total_timesteps))
             finite = torch.ones((), dtype=torch.bool, device=device)
             for _ in range(args.update_every):
                 batch, n_ser = buffers.sample_mixed(b_ser, b_hier, args.batch_size, rng, beta)  # lines 24-26
@@ -629,7 +657,8 @@ if __name__ == "__main__":
                          f"checkpoint {ckpt_path if os.path.exists(ckpt_path) else '(none yet)'} stays")
 
         if global_step % args.eval_freq == 0:  # Algorithm 1 lines 32-34
-            success_rate, mean_return, mean_length = evaluate(actor, eval_env, args.eval_episodes, success_key, device, rngs["eval"])
+            success_rate, mean_return, mean_length = evaluate(actor, eval_env, args.eval_episodes, success_key, device, rngs["eval"],
+                                                              b_hier if args.hier_include_eval else None, eval_episode, global_step)
             stats["last_eval"], stats["best_eval"] = success_rate, max(stats["best_eval"], success_rate)
             ise.record_eval(success_rate)
             eval_rows.append([global_step, success_rate, mean_return, mean_length])
@@ -646,7 +675,7 @@ if __name__ == "__main__":
             writer.add_scalar("charts/SPS", sps, global_step)
             writer.add_scalar("ise/c", ise.c, global_step)
             if args.per:
-                writer.add_scalar("per/beta", args.per_beta0 + (1.0 - args.per_beta0) * min(1.0, global_step / args.total_timesteps), global_step)
+                writer.add_scalar("per/beta", beta, global_step)
             if b_hier is not None:
                 writer.add_scalar("hier/lambda", b_hier.lam, global_step)
                 writer.add_scalar("hier/xi", b_hier.xi, global_step)

@@ -325,6 +325,40 @@ def test_her_bad_strategy_names_allowed_values():
     assert_names_allowed(excinfo, HER_STRATEGIES)
 
 
+def object_path_episode(path, final):
+    """An episode whose step t starts with the object (achieved goal, 3-D) at path[t] and ends at the next one."""
+    ep = Episode(10, OBS, 3, ACT)
+    for t, ag in enumerate(path):
+        ep.add(observation=[0, 0], achieved_goal=ag, desired_goal=[1, 1, 1], action=[0.0], reward=-1.0,
+               next_observation=[0, 0], next_achieved_goal=(path + [final])[t + 1], terminated=0.0)
+    return ep
+
+
+def test_her_only_truncated_episodes():
+    """Authors' protocol: an episode that terminated (a success) gets no virtual transitions."""
+    ep = object_path_episode([[0, 0, 0], [0.05, 0, 0], [0.1, 0, 0]], final=[0.1, 0, 0])
+    assert ep.her_eligible(truncated=True)
+    assert not ep.her_eligible(truncated=False)
+    assert ep.her_eligible(truncated=False, only_truncated=False)
+    assert not Episode(10, OBS, 3, ACT).her_eligible(truncated=True)  # nothing to relabel
+
+
+def test_her_state_check_object_moved_in_xy():
+    """Authors' protocol: relabel only if the achieved goal moved > min_move in x-y, first vs last step's obs."""
+    def moved(path, final, min_move=0.01):
+        return object_path_episode(path, final).her_eligible(True, min_move=min_move)
+
+    still = [[0.1, 0.2, 0.02]] * 4
+    assert not moved(still, final=[0.1, 0.2, 0.02])  # an untouched object
+    assert moved(still, final=[0.1, 0.2, 0.02], min_move=0)  # 0: every episode
+    assert moved(still[:3] + [[0.108, 0.208, 0.02]], final=[0.3, 0.3, 0.02])  # 0.0113 in x-y
+    assert not moved(still[:3] + [[0.106, 0.206, 0.02]], final=[0.3, 0.3, 0.02])  # 0.0085 in x-y
+    assert not moved(still[:3] + [[0.1, 0.2, 0.5]], final=[0.1, 0.2, 0.5])  # lifted only: z does not count
+    assert not moved(still, final=[0.5, 0.5, 0.02])  # a move in the last step only: the authors' test misses it
+    with pytest.raises(ValueError, match="min_move"):
+        moved(still, final=still[0], min_move=-0.1)
+
+
 def test_episode_state_dict_round_trip_mid_episode():
     ep = make_episode(T=3)
     state = ep.state_dict()
@@ -419,9 +453,9 @@ def test_xi_fix_is_constant_and_n_hier_zero_while_empty():
     buf = hier(xi_mode="fix", xi=0.3)
     assert buf.n_hier(256) == 0
     buf.add(*rows(0, 1, OBS + GOAL, ACT))
-    assert buf.n_hier(256) == 77  # round(0.3 * 256 = 76.8)
+    assert buf.n_hier(256) == 76  # int(0.3 * 256 = 76.8), as the authors' int(xi * n)
     assert buf.update_xi(1.0, 100.0) == 0.3 and buf.xi == 0.3
-    assert buf.n_hier(256) == 77
+    assert buf.n_hier(256) == 76
 
 
 def test_xi_prioritized_eq4_with_clipping():
@@ -429,7 +463,7 @@ def test_xi_prioritized_eq4_with_clipping():
     assert buf.update_xi(td_ser_mean=1.0, td_hier_mean=3.0) == pytest.approx(0.739560, abs=1e-6)
     assert buf.xi == pytest.approx(3 ** 0.95 / (3 ** 0.95 + 1))
     buf.add(*rows(0, 1, OBS + GOAL, ACT))
-    assert buf.n_hier(256) == 189  # round(0.7396 * 256 = 189.3)
+    assert buf.n_hier(256) == 189  # int(0.7396 * 256 = 189.3)
     assert buf.update_xi(2.0, 2.0) == pytest.approx(0.5)
     assert buf.update_xi(1.0, 100.0) == 0.9  # 0.987 clipped
     assert buf.update_xi(1.0, 0.0) == 0.1  # 0 clipped

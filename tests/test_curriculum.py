@@ -9,7 +9,7 @@ import pytest
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import curriculum  # noqa: E402
-from curriculum import E2HISEWrapper, ISECurriculum, env_family, goal_env_functions  # noqa: E402
+from curriculum import E2HISEWrapper, ISECurriculum, SuccessEndsEpisode, env_family, goal_env_functions  # noqa: E402
 
 curriculum.register_paper_mazes()
 _ENVS = {}
@@ -197,20 +197,24 @@ def test_paper_maze_reward_and_termination():
 # ------------------------------------------------------------------------------------------------
 # Goal-env functions
 # ------------------------------------------------------------------------------------------------
-def own_terminated(env, a, d):
-    """The env's own termination decision for one (achieved, desired) pair."""
+def own_terminated(env, a, d, success_ends):
+    """The termination decision for one (achieved, desired) pair: the env's own, or success where it ends episodes."""
     u = env.unwrapped
     if env_family(env) == "panda":
         return bool(u.task.is_success(a, d))
+    if success_ends and env_family(env) == "fetch":
+        return bool(u._is_success(a, d))
     return bool(u.compute_terminated(a, d, {}))
 
 
+@pytest.mark.parametrize("success_ends", [True, False])
 @pytest.mark.parametrize("env_id,key", [("PandaPush-v3", "is_success"), ("FetchPush-v4", "is_success"),
                                         ("PointMaze-S-v3", "success")])
-def test_goal_env_functions_match_env(env_id, key):
-    env = make(env_id)
+def test_goal_env_functions_match_env(env_id, key, success_ends):
+    """Relabelled reward and terminated equal the env's step (with SuccessEndsEpisode when success ends episodes)."""
+    env = SuccessEndsEpisode(make(env_id)) if success_ends else make(env_id)
     u = env.unwrapped
-    compute_reward, compute_terminated, success_key = goal_env_functions(env)
+    compute_reward, compute_terminated, success_key = goal_env_functions(env, success_ends)
     assert success_key == key
     env.action_space.seed(0)
     o, _ = env.reset(seed=0)
@@ -227,7 +231,7 @@ def test_goal_env_functions_match_env(env_id, key):
         o = env.reset()[0] if terminated or truncated else o2
     ag, dg = np.array(ag), np.array(dg)
     assert np.max(rew) == 0.0 and np.min(rew) == -1.0
-    assert any(term) == (env_family(env) != "fetch")  # Fetch never terminates
+    assert any(term) == (env_family(env) != "fetch" or success_ends)  # Fetch alone never terminates
     out_r, out_t = compute_reward(ag, dg), compute_terminated(ag, dg)
     assert out_r.dtype == np.float32 and out_r.shape == (len(ag),) and out_t.shape == (len(ag),)
     np.testing.assert_array_equal(out_r, np.array(rew, dtype=np.float32))
@@ -241,17 +245,31 @@ def test_goal_env_functions_match_env(env_id, key):
     for goals in (ag[rng.permutation(len(ag))], near):
         goals = goals.astype(ag.dtype)
         expected_r = [float(u.compute_reward(a, d, {})) for a, d in zip(ag, goals)]
-        expected_t = [own_terminated(env, a, d) for a, d in zip(ag, goals)]
+        expected_t = [own_terminated(env, a, d, success_ends) for a, d in zip(ag, goals)]
         np.testing.assert_array_equal(compute_reward(ag, goals), np.array(expected_r, dtype=np.float32))
         np.testing.assert_array_equal(compute_terminated(ag, goals), np.array(expected_t, dtype=np.float32))
         assert 0 < sum(expected_r) + len(ag) < len(ag)  # both outcomes occur
 
 
+def test_success_ends_episode_wrapper_on_fetch():
+    """Fetch never terminates by itself; SuccessEndsEpisode ends the episode at the first successful step."""
+    env = SuccessEndsEpisode(make("FetchPush-v4"))
+    o, _ = env.reset(seed=0)
+    zero = np.zeros(env.action_space.shape)
+    _, r, terminated, truncated, info = env.step(zero)
+    assert (r, terminated, truncated, info["is_success"]) == (-1.0, False, False, 0.0)
+    env.unwrapped.goal = o["achieved_goal"].astype(np.float64)  # the object is now on the goal
+    _, r, terminated, truncated, info = env.step(zero)
+    assert (r, terminated, truncated, info["is_success"]) == (0.0, True, False, 1.0)
+
+
 def test_continuing_maze_never_terminates():
     env = make("PointMaze_UMaze-v3")
-    compute_reward, compute_terminated, key = goal_env_functions(env)
+    compute_reward, compute_terminated, key = goal_env_functions(env, success_ends_episode=False)
     ag = np.zeros((2, 2))
     np.testing.assert_array_equal(compute_terminated(ag, ag), [0.0, 0.0])
+    _, ends_on_success, _ = goal_env_functions(env, success_ends_episode=True)
+    np.testing.assert_array_equal(ends_on_success(ag, ag + [[0.0, 0.4], [0.0, 0.5]]), [1.0, 0.0])
     np.testing.assert_array_equal(compute_reward(ag, ag), [1.0, 1.0])  # the env's own (unshifted) reward
     assert key == "success"
 
@@ -327,29 +345,37 @@ def test_attributes_restored_after_a_shrunk_reset():
     assert "generate_reset_pos" not in u.__dict__
 
 
-@pytest.mark.parametrize("env_id", ["PandaSlide-v3", "PandaPickAndPlace-v3"])
+@pytest.mark.parametrize("env_id", ["PandaPush-v3", "PandaSlide-v3", "PandaPickAndPlace-v3"])
 def test_c_zero_panda_centre(env_id):
+    """c = 0: one state-goal pair at the authors' centres, the object and the goal on the table, so on Push and
+    PickAndPlace the goal lies on the object (the curriculum starts easy); the robot start is unchanged."""
     env = E2HISEWrapper(make(env_id, "wrapped"), c=0.0)
     task = env.unwrapped.task
     z0 = task.object_size / 2
-    obj = np.array([0, 0, z0]) + (task.obj_range_low + task.obj_range_high) / 2
-    goal = np.array([0, 0, z0]) + (task.goal_range_low + task.goal_range_high) / 2
-    table_goal = np.array([goal[0], goal[1], z0])
+    mid = lambda low, high: np.array([(low[0] + high[0]) / 2, (low[1] + high[1]) / 2, z0])  # noqa: E731
+    obj, goal = mid(task.obj_range_low, task.obj_range_high), mid(task.goal_range_low, task.goal_range_high)
     ee = make(env_id).reset(seed=0)[0]["observation"][:3]
-    goals = set()
-    for seed in range(20):
+    for seed in range(5):
         o, _ = env.reset(seed=seed)
         np.testing.assert_allclose(o["achieved_goal"], obj, atol=1e-6)
+        np.testing.assert_allclose(o["desired_goal"], goal, atol=1e-6)
         np.testing.assert_array_equal(o["observation"][:3], ee)  # robot start unchanged
-        if "PickAndPlace" in env_id and abs(o["desired_goal"][2] - z0) < 1e-6:
-            np.testing.assert_allclose(o["desired_goal"], table_goal, atol=1e-6)  # its 30 % table goals stay
-            goals.add("table")
-        else:
-            np.testing.assert_allclose(o["desired_goal"], goal, atol=1e-6)
-            goals.add("mid")
-    assert goals == ({"table", "mid"} if "PickAndPlace" in env_id else {"mid"})
     if "Slide" in env_id:
         np.testing.assert_allclose(goal, [0.4, 0.0, z0])
+    else:
+        np.testing.assert_allclose(goal, obj)  # the goal on the object
+
+
+def test_pick_and_place_goal_height_grows_with_c():
+    """PickAndPlace: the goal's height above the table is U(0, 0.2 c), 30 % of goals on the table at every c."""
+    env = E2HISEWrapper(make("PandaPickAndPlace-v3", "wrapped"))
+    z0 = env.unwrapped.task.object_size / 2
+    for c in (0.25, 0.5):
+        env.set_c(c)
+        heights = np.array([env.reset(seed=s)[0]["desired_goal"][2] - z0 for s in range(200)])
+        assert heights.min() >= -1e-6 and heights.max() <= 0.2 * c + 1e-6
+        assert heights.max() > 0.15 * c  # the whole range is used
+        assert 0.15 < np.mean(heights < 1e-6) < 0.45  # panda-gym's 30 % table goals
 
 
 @pytest.mark.parametrize("env_id", ["FetchPush-v4", "FetchSlide-v4", "FetchReach-v4"])

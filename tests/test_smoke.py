@@ -24,7 +24,7 @@ def tb_tags(run_dir):
 def test_headline_short_budget(agent, env_id, tmp_path):
     """The issue's short-budget headline command: HiER+ [HER] writes three eval rows, args.json, TB, summary."""
     args = ["--env-id", env_id, "--hier", "--ise", "self-paced", "--total-timesteps", "3000",
-            "--learning-starts", "500", "--eval-freq", "1000", "--eval-episodes", "5"]
+            "--random-steps", "500", "--eval-freq", "1000", "--eval-episodes", "5"]
     proc, run_dir = run_script(agent, args, tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = read_eval(run_dir)
@@ -66,6 +66,8 @@ def test_every_ise_mode_with_her_per_hier(agent, env_id, ise, tmp_path):
     ["--hier", "--hier-lambda-mode", "ama", "--hier-ama-w", "2"],
     ["--hier", "--hier-lambda-profile", "sqrt", "--hier-xi-mode", "prioritized"],
     ["--hier", "--no-her", "--per", "--hier-xi-mode", "fix", "--hier-xi", "0.25"],
+    ["--no-her-only-truncated", "--her-min-move", "0"],  # the authors' HER filters off
+    ["--hier", "--no-hier-include-eval", "--per", "--per-beta-z-sat", "1.0"],
 ])
 def test_component_flags(agent, flags, tmp_path):
     proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", *flags], tmp_path)
@@ -121,3 +123,36 @@ def test_evaluation_never_sees_c_below_1(agent, tmp_path):
     assert set(tb_scalars(run_dir, "ise/c")) == {0.0}
     assert set(tb_scalars(run_dir, "charts/episodic_length")) == {1.0}
     assert all(float(r[3]) > 10 for r in read_eval(run_dir)[1:])  # eval episodes are not the c = 0 ones
+
+
+def hier_size(stdout):
+    """|B_hier| of the last progress line."""
+    return int([line for line in stdout.splitlines() if "|B_hier|=" in line][-1].split("|B_hier|=")[1].split()[0])
+
+
+def test_eval_episodes_feed_b_hier(agent, tmp_path):
+    """--hier-include-eval (default): every evaluation episode is offered to B_hier (lambda = -1000: all are
+    stored). Training acts at random throughout, so the training episodes are the same in both runs, and the
+    difference in |B_hier| is exactly the evaluation steps of eval.csv."""
+    args = TINY + ["--env-id", "PandaPush-v3", "--random-steps", "300", "--eval-episodes", "2", "--hier",
+                   "--hier-lambda-mode", "fix", "--hier-lambda-fix=-1000"]
+    sizes, eval_steps = [], []
+    for flag in ("--hier-include-eval", "--no-hier-include-eval"):
+        proc, run_dir = run_script(agent, args + [flag], tmp_path, run_name=flag.lstrip("-"))
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        sizes.append(hier_size(proc.stdout))
+        eval_steps.append(sum(2 * float(r[3]) for r in read_eval(run_dir)[1:]))
+    assert sizes[0] - sizes[1] == eval_steps[0] > 0
+
+
+def test_success_ends_episode_on_fetch(agent, tmp_path):
+    """FetchPush at c = 0 starts with the object on the goal: with --success-ends-episode (default) such an
+    episode ends at its first step, as the authors' Fetch wrapper does; without, Fetch runs all 50 steps."""
+    args = TINY + ["--env-id", "FetchPush-v4", "--ise", "self-paced", "--ise-psi-high", "1.0"]
+    lengths = {}
+    for flag in ("--success-ends-episode", "--no-success-ends-episode"):
+        proc, run_dir = run_script(agent, args + [flag], tmp_path, run_name=flag.lstrip("-"))
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        lengths[flag] = tb_scalars(run_dir, "charts/episodic_length")
+    assert min(lengths["--success-ends-episode"]) == 1.0
+    assert set(lengths["--no-success-ends-episode"]) == {50.0}

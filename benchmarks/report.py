@@ -170,7 +170,7 @@ def derive_label(args: Dict[str, Any]) -> str:
 def config_label(args: Dict[str, Any]) -> str:
     """``args["config"]`` when set (benchmarks/run.py's label), else derive_label.
 
-    run.py's labels carry no algorithm (its table9 preset runs "HiER+ [HER]" with td3_hier.py and
+    run.py's labels carry no algorithm (its table9 preset runs "HiER+" with td3_hier.py and
     ddpg_hier.py), so a non-SAC run gets its upper-case algo prefix here ("TD3 HiER+ [HER]"): otherwise its
     runs would be pooled with the SAC runs of the same label.
     """
@@ -343,9 +343,9 @@ _PAPER_TABLES_RAW: Dict[str, Dict[str, Any]] = {
             "HiER [HER]": ((1.00, 0.80), (1.00, 0.91), (1.00, 0.89), (0.00, 0.20), (1.00, 1.00), (0.01, 0.29)),
         },
     },
-    # Table 9 (Panda-Gym, TD3 and DDPG; rows DDPG Baseline, DDPG HiER+, TD3 Baseline, TD3 HiER+). Labelled
-    # "[HER]" like benchmarks/run.py's table9 preset (Baseline [HER] vs HiER+ [HER]); the paper's text names
-    # them only "Baseline" / "HiER+". The table is garbled in the text file: each row has 12 cells, of which the
+    # Table 9 (Panda-Gym, TD3 and DDPG; rows DDPG Baseline, DDPG HiER+, TD3 Baseline, TD3 HiER+), all without
+    # HER: the authors' run names are td3_nocl_noher_nohier vs td3_selfpaced_noher_predefined (their
+    # results/plot_stat.py), as benchmarks/run.py's table9 preset runs them. The table is garbled in the text file: each row has 12 cells, of which the
     # first six are Mean, Median, IQM, OG, Max, Std as in Table 4 (OG = 1 - Mean holds for every task of every
     # row), the other six are repeats of cells of other rows and are ignored. The TD3 HiER+ Std cell
     # (0.28 0.16 0.01) repeats TD3 Baseline's and cannot be its own (with Mean 0.28 and Max 0.35 on
@@ -353,10 +353,10 @@ _PAPER_TABLES_RAW: Dict[str, Dict[str, Any]] = {
     "Tab. 9": {
         "tasks": ("PandaPush-v3", "PandaSlide-v3", "PandaPickAndPlace-v3"),
         "rows": {
-            "DDPG Baseline [HER]": ((0.25, 0.56, 0.08), (0.23, 0.56, 0.08), (0.24, 0.56, 0.08), (0.75, 0.44, 0.92), (0.42, 0.74, 0.11), (0.08, 0.11, 0.01)),
-            "DDPG HiER+ [HER]": ((0.43, 0.63, 0.13), (0.32, 0.68, 0.12), (0.38, 0.68, 0.12), (0.57, 0.37, 0.87), (0.91, 0.83, 0.20), (0.27, 0.22, 0.03)),
-            "TD3 Baseline [HER]": ((0.40, 0.27, 0.09), (0.28, 0.36, 0.09), (0.36, 0.30, 0.09), (0.60, 0.73, 0.91), (0.86, 0.44, 0.11), (0.28, 0.16, 0.01)),
-            "TD3 HiER+ [HER]": ((0.93, 0.53, 0.28), (0.94, 0.56, 0.30), (0.94, 0.54, 0.29), (0.07, 0.47, 0.72), (0.99, 0.63, 0.35), (None, None, None)),
+            "DDPG Baseline": ((0.25, 0.56, 0.08), (0.23, 0.56, 0.08), (0.24, 0.56, 0.08), (0.75, 0.44, 0.92), (0.42, 0.74, 0.11), (0.08, 0.11, 0.01)),
+            "DDPG HiER+": ((0.43, 0.63, 0.13), (0.32, 0.68, 0.12), (0.38, 0.68, 0.12), (0.57, 0.37, 0.87), (0.91, 0.83, 0.20), (0.27, 0.22, 0.03)),
+            "TD3 Baseline": ((0.40, 0.27, 0.09), (0.28, 0.36, 0.09), (0.36, 0.30, 0.09), (0.60, 0.73, 0.91), (0.86, 0.44, 0.11), (0.28, 0.16, 0.01)),
+            "TD3 HiER+": ((0.93, 0.53, 0.28), (0.94, 0.56, 0.30), (0.94, 0.54, 0.29), (0.07, 0.47, 0.72), (0.99, 0.63, 0.35), (None, None, None)),
         },
     },
 }

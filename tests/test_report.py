@@ -446,11 +446,11 @@ def test_paper_numbers_spot_checks():
     # Table 7 (PointMaze): "rising from 0.69 to 0.89"
     assert P["PointMaze-S-v3"]["HiER [HER]"]["iqm"] == 0.89 and P["PointMaze-S-v3"]["Baseline [HER]"]["iqm"] == 0.69
     assert P["PointMaze-Wall-v3"]["Baseline"]["mean"] == 0.94
-    # Table 9 (TD3 / DDPG), the TD3 HiER+ Std cell is unreadable
-    assert P["PandaPush-v3"]["TD3 HiER+ [HER]"]["iqm"] == 0.94 and P["PandaPush-v3"]["TD3 Baseline [HER]"]["iqm"] == 0.36
-    assert P["PandaSlide-v3"]["DDPG Baseline [HER]"]["iqm"] == 0.56 and P["PandaSlide-v3"]["DDPG HiER+ [HER]"]["iqm"] == 0.68
-    assert P["PandaPush-v3"]["TD3 HiER+ [HER]"]["std"] is None
-    assert report.PAPER_TABLE_OF["PandaSlide-v3"]["TD3 HiER+ [HER]"] == "Tab. 9"
+    # Table 9 (TD3 / DDPG, without HER as the authors ran them), the TD3 HiER+ Std cell is unreadable
+    assert P["PandaPush-v3"]["TD3 HiER+"]["iqm"] == 0.94 and P["PandaPush-v3"]["TD3 Baseline"]["iqm"] == 0.36
+    assert P["PandaSlide-v3"]["DDPG Baseline"]["iqm"] == 0.56 and P["PandaSlide-v3"]["DDPG HiER+"]["iqm"] == 0.68
+    assert P["PandaPush-v3"]["TD3 HiER+"]["std"] is None and "TD3 HiER+ [HER]" not in P["PandaPush-v3"]
+    assert report.PAPER_TABLE_OF["PandaSlide-v3"]["TD3 HiER+"] == "Tab. 9"
     assert report.PAPER_TABLE_OF["PandaSlide-v3"]["HiER [HER]"] == "Tab. 4"
     assert report.PAPER_STEPS == 500_000 and report.PAPER_SEEDS == 10
 
@@ -466,7 +466,7 @@ def test_paper_labels_are_report_labels_and_og_is_one_minus_mean():
         assert sac == sixteen
         other = set(report.PAPER_RESULTS[env]) - sac
         assert other == {
-            report.derive_label({"algo": a, "her": True, "hier": h, "ise": "self-paced" if h else "none"})
+            report.derive_label({"algo": a, "her": False, "hier": h, "ise": "self-paced" if h else "none"})
             for a in ("td3", "ddpg") for h in (False, True)
         }
     four = {"Baseline", "Baseline [HER]", "HiER", "HiER [HER]"}
@@ -497,7 +497,7 @@ def test_paper_numbers_match_the_paper_text():
             if len(parsed) == len(rows):
                 break
         for (label, ours), text in zip(rows.items(), parsed):
-            if label == "TD3 HiER+ [HER]":  # Std cell left out (a copy of TD3 Baseline's in the text)
+            if label == "TD3 HiER+":  # Std cell left out (a copy of TD3 Baseline's in the text)
                 assert ours[:5] == text[:5] and ours[5] == (None, None, None)
             else:
                 assert ours == text, (table, label)
@@ -588,21 +588,21 @@ def test_paper_tie_and_missing_labels_show_dash(tmp_path):
 
 
 def test_paper_comparison_algorithms_separate_and_run_py_labels(tmp_path):
-    # run.py's config.json says "HiER+ [HER]" for a td3_hier.py run too: the report names it "TD3 HiER+ [HER]"
+    # run.py's config.json says "HiER+" for a td3_hier.py run too (the table9 preset): the report names it "TD3 HiER+"
     write_seeds(tmp_path, "sac_b", [0.10, 0.12, 0.14, 0.16], config="Baseline [HER]")
-    write_seeds(tmp_path, "td3_b", [0.30, 0.32], algo="td3", config="Baseline [HER]")
-    write_seeds(tmp_path, "td3_h", [0.60, 0.62], algo="td3", hier=True, ise="self-paced", config="HiER+ [HER]")
-    write_seeds(tmp_path, "ddpg_h", [0.7], algo="ddpg", hier=True, ise="self-paced")
+    write_seeds(tmp_path, "td3_b", [0.30, 0.32], algo="td3", her=False, config="Baseline")
+    write_seeds(tmp_path, "td3_h", [0.60, 0.62], algo="td3", her=False, hier=True, ise="self-paced", config="HiER+")
+    write_seeds(tmp_path, "ddpg_h", [0.7], algo="ddpg", her=False, hier=True, ise="self-paced")
     s = summarize(tmp_path)
-    assert s["configs_order"] == ["Baseline [HER]", "TD3 Baseline [HER]", "TD3 HiER+ [HER]", "DDPG HiER+ [HER]"]
+    assert s["configs_order"] == ["Baseline [HER]", "TD3 Baseline", "TD3 HiER+", "DDPG HiER+"]
     assert s["envs"]["PandaSlide-v3"]["Baseline [HER]"]["n_runs"] == 4  # not pooled with the TD3 runs
     pc, rows, pairs = _pc(s)
-    assert list(pairs) == [("TD3 Baseline [HER]", "TD3 HiER+ [HER]")]  # one algorithm at a time
-    assert pairs[("TD3 Baseline [HER]", "TD3 HiER+ [HER]")]["verdict"] == "agrees"
-    assert rows["TD3 HiER+ [HER]"]["paper_iqm"] == 0.54 and rows["TD3 HiER+ [HER]"]["paper_table"] == "Tab. 9"
+    assert list(pairs) == [("TD3 Baseline", "TD3 HiER+")]  # one algorithm at a time
+    assert pairs[("TD3 Baseline", "TD3 HiER+")]["verdict"] == "agrees"
+    assert rows["TD3 HiER+"]["paper_iqm"] == 0.54 and rows["TD3 HiER+"]["paper_table"] == "Tab. 9"
     assert rows["Baseline [HER]"]["our_rank"] == 1 and rows["Baseline [HER]"]["paper_rank"] == 1  # alone in SAC
-    assert rows["DDPG HiER+ [HER]"]["our_rank"] == 1 and rows["DDPG HiER+ [HER]"]["paper_iqm"] == 0.68
-    assert report.config_label({"config": "TD3 HiER+ [HER]", "algo": "td3"}) == "TD3 HiER+ [HER]"
+    assert rows["DDPG HiER+"]["our_rank"] == 1 and rows["DDPG HiER+"]["paper_iqm"] == 0.68
+    assert report.config_label({"config": "TD3 HiER+", "algo": "td3"}) == "TD3 HiER+"
 
 
 def test_paper_caveat_budget_and_seeds(tmp_path):

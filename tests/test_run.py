@@ -136,6 +136,8 @@ def test_preset_contents(tmp_path):
     assert pre["table6"]["configs"] == pre["table7"]["configs"] == ["Baseline", "Baseline [HER]", "HiER", "HiER [HER]"]
     assert pre["table7"]["env_ids"] == ["PointMaze-Wall-v3", "PointMaze-S-v3"]
     assert pre["table9"]["scripts"] == ["td3_hier.py", "ddpg_hier.py"]
+    t9 = [run.parse_config(c) for c in pre["table9"]["configs"]]  # the authors' TD3 / DDPG runs had no HER
+    assert [c.label for c in t9] == ["Baseline", "HiER+"] and not any(c.her or c.per for c in t9)
     t8 = {run.parse_config(c) for c in pre["table8"]["configs"]}
     assert {(c.her, c.hier, c.flags[4]) for c in t8} == {
         (her, hier, m) for her in (False, True) for hier in (False, True) for m in run.ISE_MODES}

@@ -209,28 +209,32 @@ def read_eval_csv(path: str) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     return arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3]
 
 
-def find_run_dirs(roots: Sequence[str]) -> List[str]:
+def find_run_dirs(roots: Sequence[str], need: str = "args.json") -> List[str]:
+    """Folders below ``roots`` that hold eval.csv and ``need`` (args.json: our runs; config.json: any run)."""
     found = []
     for root in roots:
         if not os.path.isdir(root):
             raise ReportError(f"results directory does not exist: {root}")
         for dirpath, dirnames, filenames in os.walk(root):
             dirnames.sort()
-            if "eval.csv" in filenames and "args.json" in filenames:
+            if "eval.csv" in filenames and need in filenames:
                 found.append(os.path.normpath(dirpath))
     # the same folder may be reachable from two roots
     return sorted(set(found))
 
 
 def load_run(run_dir: str) -> Optional[Run]:
-    with open(os.path.join(run_dir, "args.json"), encoding="utf-8") as f:
-        args = json.load(f)
+    """A run from eval.csv and its args.json and/or config.json (run.py's, or an authors' code export's)."""
+    args: Dict[str, Any] = {}
+    if os.path.exists(os.path.join(run_dir, "args.json")):
+        with open(os.path.join(run_dir, "args.json"), encoding="utf-8") as f:
+            args = json.load(f)
     if not isinstance(args, dict):
         raise ReportError(f"{run_dir}/args.json is not a JSON object")
     config_path = os.path.join(run_dir, "config.json")  # written by benchmarks/run.py: the grid's label
     if os.path.exists(config_path) and "config" not in args:
         with open(config_path, encoding="utf-8") as f:
-            args = {**args, "config": json.load(f).get("config")}
+            args = {**json.load(f), **args}
     steps, success, returns, lengths = read_eval_csv(os.path.join(run_dir, "eval.csv"))
     if steps.size == 0:
         return None
@@ -1302,6 +1306,91 @@ def _json_clean(obj: Any) -> Any:
     return obj
 
 
+# ----------------------------------------------------------------------------- side by side with the authors' code
+
+SIDE_START, SIDE_END = "<!-- side-by-side:start -->", "<!-- side-by-side:end -->"
+SIDE_SCORES = {"best": "best success", "auc": "mean success over the evaluations (AUC)"}
+
+
+def side_by_side(sources: Sequence[Tuple[str, str]], reps: int, seed: int) -> Dict[str, Any]:
+    """The runs of several code bases (``sources``: (name, folder), the first one the reference) per (env, config).
+
+    Per (env, config) the runs are scored on their evaluations up to the matched budget (the largest step that
+    a run of every source reached; shorter runs are left out and named): each run's best success and its mean
+    success over those evaluations (area under the curve), then the IQM over runs with rliable's 95% CIs.
+    A source "agrees" with the reference when both of its CIs overlap the reference's."""
+    _, metrics = _rliable()
+    groups: Dict[Tuple[str, str], Dict[str, List[Run]]] = {}
+    for name, root in sources:
+        for run_dir in find_run_dirs([root], need="config.json"):
+            run = load_run(run_dir)
+            if run is not None:
+                groups.setdefault((run.env_id, run.label), {}).setdefault(name, []).append(run)
+    entries, curves = [], {}
+    for (env, config), by_source in sorted(groups.items()):
+        budget = matched_budget(by_source)
+        entry = {"env_id": env, "config": config, "budget": budget, "rows": {}, "left_out": []}
+        for name, _ in sources:
+            group = sorted(by_source.get(name, []), key=_run_sort_key)
+            entry["left_out"] += [f"{name}: {os.path.basename(r.path)} (evaluated up to {r.last_step:,})"
+                                  for r in group if r.last_step < budget]
+            kept = [truncate_run(r, budget) for r in group if r.last_step >= budget]
+            if not kept:
+                continue
+            scores = {"best": [[r.best_success] for r in kept], "auc": [[float(r.success.mean())] for r in kept]}
+            points, cis = interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps, seed)
+            entry["rows"][name] = {"n_runs": len(kept), **{k: _est(points[k][0], cis[k][0, 0], cis[k][1, 0])
+                                                          for k in SIDE_SCORES}}
+            curves[(env, config, name)] = kept
+        ref = entry["rows"].get(sources[0][0])
+        for name, row in entry["rows"].items():
+            if ref is not None and name != sources[0][0]:
+                row["agrees"] = all(_ci_overlap(row[k]["ci"], ref[k]["ci"]) for k in SIDE_SCORES)
+        entries.append(entry)
+    return {"sources": [name for name, _ in sources], "entries": entries, "curves": curves}
+
+
+def plot_side_by_side(side: Dict[str, Any], out_dir: str, reps: int, seed: int) -> None:
+    """One learning-curve figure per (env, config): every source's mean success with its 95% bootstrap CI."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = _colors(side["sources"])
+    for entry in side["entries"]:
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for name in side["sources"]:
+            group = side["curves"].get((entry["env_id"], entry["config"], name))
+            if group:
+                grid = curve_grid(group)
+                mean, lo, hi, _ = learning_curve(group, grid, reps, seed)
+                ax.plot(grid, mean, color=colors[name], label=f"{name} (n={len(group)})", linewidth=1.8)
+                ax.fill_between(grid, lo, hi, color=colors[name], alpha=0.2, linewidth=0)
+        ax.set_title(f"{entry['env_id']}, {entry['config']}: evaluation success rate (mean, 95% bootstrap CI)")
+        ax.set(xlabel="global step", ylabel="success rate", ylim=(-0.02, 1.02))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small", loc="best")
+        entry["image"] = f"side_by_side_{_safe_name(entry['env_id'])}_{_safe_name(entry['config'])}.png"
+        fig.savefig(os.path.join(out_dir, entry["image"]), dpi=110, bbox_inches="tight")
+        plt.close(fig)
+
+
+def render_side_by_side(side: Dict[str, Any], image_prefix: str = "") -> str:
+    ref = side["sources"][0]
+    header = ["env", "config", "code", "runs", "budget"] + [f"IQM of {v} [95% CI]" for v in SIDE_SCORES.values()]
+    rows = [[e["env_id"], e["config"], name, str(r["n_runs"]), f"{e['budget']:,}", *(_fmt_est(r[k]) for k in SIDE_SCORES),
+             "reference" if name == ref else {True: "agrees", False: "differs", None: "-"}[r.get("agrees")]]
+            for e in side["entries"] for name, r in e["rows"].items()]
+    lines = _table(header + [f"against {ref} (both CIs overlap)"], rows)
+    for e in side["entries"]:
+        if e["left_out"]:
+            lines.append(f"- {e['env_id']} {e['config']}: left out (short of the budget): {'; '.join(e['left_out'])}")
+        if e.get("image"):
+            lines += ["", f"![{e['env_id']} {e['config']} side by side]({image_prefix}{e['image']})"]
+    return "\n".join(lines) + "\n"
+
+
 # ----------------------------------------------------------------------------- CLI
 
 
@@ -1321,6 +1410,9 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
         help="probability-of-improvement pair (repeatable); default: every config vs its Baseline with the same components",
     )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG files")
+    p.add_argument("--side-by-side", nargs="+", default=None, metavar="NAME=DIR",
+                   help="code bases' runs (folders with eval.csv and config.json) to compare per (env, config), the "
+                   "first one the reference; writes side_by_side.md (and the README's side-by-side block)")
     return p.parse_args(argv)
 
 
@@ -1329,6 +1421,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         if a.readme:
             _check_readme(a.readme)  # fail before any work if the markers are missing
+        sources = [tuple(x.split("=", 1)) for x in a.side_by_side or []]
+        if any(len(x) != 2 or not all(x) for x in sources):
+            raise ReportError(f"--side-by-side expects NAME=DIR, got {a.side_by_side}")
         pairs = [parse_pair(s) for s in a.pair] if a.pair else None
         runs, notes = load_runs(a.results_dirs)
         if not runs:
@@ -1350,6 +1445,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             rel = os.path.relpath(os.path.abspath(a.out), os.path.dirname(os.path.abspath(a.readme)))
             prefix = "" if rel == "." else rel.replace(os.sep, "/") + "/"
             update_readme(a.readme, render_markdown(summary, image_prefix=prefix, level=3))
+        if sources:
+            side = side_by_side(sources, a.reps, a.seed)
+            if not a.no_plots:
+                plot_side_by_side(side, a.out, a.reps, a.seed)
+            with open(os.path.join(a.out, "side_by_side.json"), "w", encoding="utf-8") as f:
+                json.dump(_json_clean({k: v for k, v in side.items() if k != "curves"}), f, indent=2)
+            with open(os.path.join(a.out, "side_by_side.md"), "w", encoding="utf-8") as f:
+                f.write(render_side_by_side(side))
+            if a.readme:
+                with open(a.readme, encoding="utf-8", newline="") as f:
+                    text = replace_between_markers(f.read(), render_side_by_side(side, prefix), SIDE_START, SIDE_END)
+                with open(a.readme, "w", encoding="utf-8", newline="") as f:
+                    f.write(text)
     except ReportError as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2

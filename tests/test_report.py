@@ -697,3 +697,49 @@ def test_matched_budget_leaves_out_a_run_that_has_just_started(tmp_path):
     assert s["envs"]["PandaSlide-v3"]["Baseline [HER]"]["n_runs"] == 3  # the full table keeps it
     assert "PandaSlide-v3 / Baseline [HER] seed 2: left out of the matched-budget table (1,000 of 3,000 steps)" in s["notes"]
     assert "and 1 shorter run(s), see the notes" in report.render_markdown(s)
+
+
+# ----------------------------------------------------------------------------- side by side with the authors' code
+
+
+def write_export(root, name, successes, config="Baseline [HER]", env_id="PandaPush-v3"):
+    """A run folder as the authors' code export gives it: eval.csv and config.json, no args.json."""
+    d = os.path.join(str(root), name)
+    os.makedirs(d)
+    with open(os.path.join(d, "config.json"), "w") as f:
+        json.dump({"config": config, "env_id": env_id, "seed": None}, f)
+    with open(os.path.join(d, "eval.csv"), "w") as f:
+        f.write("global_step,success_rate,mean_return,mean_length\n")
+        f.writelines(f"{1000 * (i + 1)},{s},-40.0,45.0\n" for i, s in enumerate(successes))
+
+
+def test_side_by_side_matched_budget_iqm_auc_and_agreement(tmp_path):
+    a, ours = tmp_path / "authors", tmp_path / "ours"
+    write_export(a, "r1", [0.2, 0.6, 0.8])
+    write_export(a, "r2", [0.4, 0.6, 0.9])
+    write_export(a, "short", [0.1])  # evaluated up to step 1000 only: left out
+    for seed, curve in enumerate([[0.2, 0.7, 0.8, 1.0], [0.3, 0.5, 0.9, 1.0]]):  # a 4th evaluation: cut at 3000
+        write_run(ours, f"b/s{seed}", curve, env_id="PandaPush-v3", seed=seed, config="Baseline [HER]")
+    write_run(ours, "h/s0", [0.0, 0.0, 0.1], env_id="PandaPush-v3", config="HiER+ [HER]", hier=True, ise="self-paced")
+    for d in ("b/s0", "b/s1", "h/s0"):
+        open(os.path.join(ours, d, "config.json"), "w").write("{}")  # run.py writes one beside args.json
+    side = report.side_by_side([("authors' code", str(a)), ("ours", str(ours))], reps=REPS, seed=0)
+    (base, plus) = side["entries"]
+    assert (base["config"], base["budget"], plus["config"], plus["budget"]) == ("Baseline [HER]", 3000, "HiER+ [HER]", 3000)
+    assert base["left_out"] == ["authors' code: short (evaluated up to 1,000)"]
+    ref, mine = base["rows"]["authors' code"], base["rows"]["ours"]
+    assert ref["n_runs"] == mine["n_runs"] == 2 and "agrees" not in ref
+    assert ref["best"]["point"] == pytest.approx(0.85) and mine["best"]["point"] == pytest.approx(0.85)  # IQM of 2 = mean
+    assert ref["auc"]["point"] == pytest.approx((1.6 / 3 + 1.9 / 3) / 2)
+    assert mine["auc"]["point"] == pytest.approx((1.7 / 3 + 1.7 / 3) / 2)  # the 4th evaluation is past the budget
+    assert mine["agrees"] is True
+    assert list(plus["rows"]) == ["ours"]  # no authors' run of it: no verdict
+    md = report.render_side_by_side(side)
+    assert "| PandaPush-v3 | Baseline [HER] | authors' code | 2 | 3,000 | 0.850 [" in md and "| reference |" in md
+    assert "| agrees |" in md and "| HiER+ [HER] | ours | 1 | 3,000 |" in md
+    far = tmp_path / "far"
+    write_export(far, "r1", [0.0, 0.0, 0.0])
+    write_export(far, "r2", [0.0, 0.05, 0.0])
+    row = report.side_by_side([("authors' code", str(a)), ("far", str(far))], reps=REPS, seed=0)["entries"][0]
+    assert row["rows"]["far"]["agrees"] is False and "| differs |" in report.render_side_by_side(
+        report.side_by_side([("authors' code", str(a)), ("far", str(far))], reps=REPS, seed=0))

@@ -9,26 +9,10 @@
 
 Config labels
 -------------
-A label is the paper's name of a configuration, ``ALGORITHM [COMPONENTS] [OPTIONS]``:
-
-* ALGORITHM: ``Baseline``, ``HiER`` (``--hier``), ``ISE`` (``--ise self-paced``), ``HiER+`` (both).
-* COMPONENTS: an optional bracket with ``HER`` and/or ``PER`` joined by ``&`` (``[HER & PER]``).
-  HER is *off* unless named: ``Baseline`` = ``--no-her --no-per --no-hier --ise none``, ``HiER+ [HER]`` =
-  ``--her --no-per --hier --ise self-paced`` (the paper's names; the scripts' own ``--her`` default is on).
-* OPTIONS (ablations): brackets of ``key=value`` items, comma-separated or in separate brackets:
-    ``lambda=fix|predefined|ama`` (``fix -30`` also sets Z_lambda) -> ``--hier-lambda-mode`` [``--hier-lambda-fix``]
-    ``xi=fix|prioritized`` (``fix 0.25`` also sets Z_xi)        -> ``--hier-xi-mode`` [``--hier-xi``]
-    ``ise=predefined|self-paced|control|control-adaptive``        -> ``--ise``
-    ``<script-flag>=<value>`` any other kebab-case flag of the scripts, passed as ``--<flag> <value>``
-                              (``true``/``false`` give ``--<flag>``/``--no-<flag>``), e.g. ``hier-ama-m=0``.
-  ``lambda``/``xi`` need HiER or HiER+, ``ise`` needs ISE or HiER+. Examples: ``HiER [lambda=ama, hier-ama-m=0]``,
-  ``HiER+ [HER] [xi=fix 0.25]``, ``ISE [HER] [ise=control]``.
-
-Labels are parsed case-insensitively and canonicalised: components in the order HER, PER; options in the
-order lambda, xi, ise, then the others sorted; options equal to the paper defaults the scripts already use are
-dropped (``lambda=predefined``, ``lambda=fix -20`` -> ``lambda=fix``, ``ise=self-paced``, ``xi=fix 0.5``
-without PER, ``xi=prioritized`` with PER). So ``HiER+ [HER] [xi=fix 0.5]`` *is* ``HiER+ [HER]``: the same
-run folder, shared by every preset that contains it. The canonical label is what ``config.json`` records.
+A label is the paper's name of a configuration, ``ALGORITHM [COMPONENTS] [OPTIONS]``, e.g. ``Baseline [HER]``,
+``HiER+ [HER] [xi=fix 0.25]``, ``ISE [HER] [ise=control]``: the grammar is in benchmarks/labels.py (shared with
+report.py). A label is canonicalised (``HiER+ [HER] [xi=fix 0.5]`` *is* ``HiER+ [HER]``): the same run folder,
+shared by every preset that contains it. The canonical label is what ``config.json`` records.
 
 Runs
 ----
@@ -71,173 +55,15 @@ import sys
 import time
 from dataclasses import dataclass
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from labels import ISE_MODES, RESERVED, Config, parse_config  # noqa: E402
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 PANDA = ["PandaPush-v3", "PandaSlide-v3", "PandaPickAndPlace-v3"]
 FETCH = ["FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4"]
 MAZES = ["PointMaze-Wall-v3", "PointMaze-S-v3"]
 PAPER_BUDGET = {"total_timesteps": 500_000, "eval_freq": 10_000, "eval_episodes": 100, "seeds": list(range(1, 11))}
-
-# ----------------------------------------------------------------------------------------------------------------
-# config labels
-
-ALGORITHMS = {"baseline": ("Baseline", False, False), "hier": ("HiER", True, False),
-              "ise": ("ISE", False, True), "hier+": ("HiER+", True, True)}  # name -> (canonical, hier, ise)
-COMPONENTS = ("HER", "PER")
-LAMBDA_MODES = ("fix", "predefined", "ama")
-XI_MODES = ("fix", "prioritized")
-ISE_MODES = ("predefined", "self-paced", "control", "control-adaptive")
-SHORT_KEYS = ("lambda", "xi", "ise")
-DEFAULT_LAMBDA_FIX = -20.0  # the scripts' --hier-lambda-fix
-DEFAULT_XI = 0.5  # the scripts' --hier-xi
-# flags the label grammar or the runner sets: neither a raw option nor --extra may name them
-RESERVED = {"her", "no-her", "per", "no-per", "hier", "no-hier", "ise", "hier-lambda-mode", "hier-lambda-fix",
-            "hier-xi-mode", "hier-xi", "env-id", "seed", "total-timesteps", "eval-freq", "eval-episodes",
-            "checkpoint-freq", "runs-dir", "run-name", "resume"}
-FLAG_NAME = re.compile(r"^[a-z][a-z0-9]*(-[a-z0-9]+)*$")
-
-
-def _num(text, what):
-    """A number as its canonical string (``%g``: '-20', '0.25')."""
-    try:
-        return "%g" % float(text)
-    except ValueError:
-        raise ValueError(f"{what}: {text!r} is not a number") from None
-
-
-def _flag(name, value):
-    """``--name value``; ``--name=value`` when the value starts with '-' so it cannot read as a flag."""
-    return [f"--{name}={value}"] if value.startswith("-") else [f"--{name}", value]
-
-
-@dataclass(frozen=True)
-class Config:
-    algorithm: str  # canonical: Baseline, HiER, ISE, HiER+
-    her: bool
-    per: bool
-    options: tuple  # canonical ((key, value), ...), paper defaults dropped
-
-    @property
-    def hier(self):
-        return ALGORITHMS[self.algorithm.lower()][1]
-
-    @property
-    def ise(self):
-        return ALGORITHMS[self.algorithm.lower()][2]
-
-    @property
-    def label(self):
-        comps = [c for c, on in (("HER", self.her), ("PER", self.per)) if on]
-        text = self.algorithm + (f" [{' & '.join(comps)}]" if comps else "")
-        if self.options:
-            text += " [" + ", ".join(f"{k}={v}" for k, v in self.options) + "]"
-        return text
-
-    @property
-    def slug(self):
-        parts = [self.algorithm.lower().replace("+", "plus")]
-        comps = [c.lower() for c, on in (("HER", self.her), ("PER", self.per)) if on]
-        if comps:
-            parts.append("-".join(comps))
-        parts += [re.sub(r"[^a-z0-9.-]", "-", f"{k}-{v}".lower().replace(" ", "-")) for k, v in self.options]
-        return "_".join(parts)
-
-    @property
-    def flags(self):
-        opts = dict(self.options)
-        ise_mode = opts.get("ise", "self-paced") if self.ise else "none"
-        out = ["--her" if self.her else "--no-her", "--per" if self.per else "--no-per",
-               "--hier" if self.hier else "--no-hier", "--ise", ise_mode]
-        for key, value in self.options:
-            if key in ("lambda", "xi"):
-                mode, *num = value.split()
-                out += ["--hier-lambda-mode" if key == "lambda" else "--hier-xi-mode", mode]
-                if num:
-                    out += _flag("hier-lambda-fix" if key == "lambda" else "hier-xi", num[0])
-            elif key != "ise":
-                if value in ("true", "false"):
-                    out.append(f"--{key}" if value == "true" else f"--no-{key}")
-                else:
-                    out += _flag(key, value)
-        return out
-
-
-def parse_config(label):
-    """Parse a config label (module docstring) into its canonical Config; ValueError names what is wrong."""
-    m = re.fullmatch(r"\s*([A-Za-z]+\+?)\s*((?:\[[^\[\]]*\]\s*)*)", label)
-    if not m:
-        raise ValueError(f"config {label!r}: expected 'ALGORITHM [COMPONENTS] [key=value, ...]'")
-    name = m.group(1).lower()
-    if name not in ALGORITHMS:
-        raise ValueError(f"config {label!r}: unknown algorithm {m.group(1)!r} (one of Baseline, HiER, ISE, HiER+)")
-    algorithm, hier, ise = ALGORITHMS[name]
-    comps, options, seen_components = set(), {}, False
-    for body in re.findall(r"\[([^\[\]]*)\]", m.group(2)):
-        items = [x.strip() for x in re.split(r"[&,]", body)]
-        if not any(items):
-            raise ValueError(f"config {label!r}: empty brackets")
-        if "=" not in body:  # a components bracket
-            if seen_components:
-                raise ValueError(f"config {label!r}: name the components in one bracket, e.g. [HER & PER]")
-            seen_components = True
-            for item in items:
-                if item.upper() not in COMPONENTS or item.upper() in comps:
-                    raise ValueError(f"config {label!r}: bad component {item!r} (HER and/or PER, each once)")
-                comps.add(item.upper())
-            continue
-        for item in (x.strip() for x in body.split(",")):
-            if "=" not in item:
-                raise ValueError(f"config {label!r}: {item!r} in an options bracket is not key=value "
-                                 "(components go in their own bracket: [HER] [xi=fix 0.25])")
-            key, value = (s.strip() for s in item.split("=", 1))
-            key = key.lower()
-            if key in options:
-                raise ValueError(f"config {label!r}: option {key!r} given twice")
-            options[key] = " ".join(value.split())
-    her, per = "HER" in comps, "PER" in comps
-
-    canon = []
-    for key in SHORT_KEYS:
-        if key not in options:
-            continue
-        value = options.pop(key)
-        words = value.lower().split()
-        if key == "ise":
-            if not ise:
-                raise ValueError(f"config {label!r}: ise= needs ISE or HiER+")
-            if len(words) != 1 or words[0] not in ISE_MODES:
-                raise ValueError(f"config {label!r}: ise={value!r}, expected one of {', '.join(ISE_MODES)}")
-            if words[0] != "self-paced":
-                canon.append(("ise", words[0]))
-            continue
-        if not hier:
-            raise ValueError(f"config {label!r}: {key}= needs HiER or HiER+")
-        modes = LAMBDA_MODES if key == "lambda" else XI_MODES
-        if not words or words[0] not in modes or len(words) > 2 or (len(words) == 2 and words[0] != "fix"):
-            raise ValueError(f"config {label!r}: {key}={value!r}, expected one of {', '.join(modes)}"
-                             " (only fix takes a number)")
-        mode, num = words[0], (_num(words[1], f"config {label!r}: {key}") if len(words) == 2 else None)
-        if key == "lambda":
-            num = None if num is not None and float(num) == DEFAULT_LAMBDA_FIX else num
-            if mode != "predefined":
-                canon.append(("lambda", mode + (f" {num}" if num is not None else "")))
-        else:
-            if num is not None and not 0.0 <= float(num) <= 1.0:
-                raise ValueError(f"config {label!r}: xi={value!r}, the share must be in [0, 1]")
-            num = None if num is not None and float(num) == DEFAULT_XI else num
-            if not (mode == ("prioritized" if per else "fix") and num is None):
-                canon.append(("xi", mode + (f" {num}" if num is not None else "")))
-    for key in sorted(options):
-        value = options[key]
-        if not FLAG_NAME.match(key):
-            raise ValueError(f"config {label!r}: option {key!r} is neither lambda, xi, ise nor a kebab-case flag")
-        if key in RESERVED or key.startswith("no-") and key[3:] in RESERVED:
-            raise ValueError(f"config {label!r}: --{key} is set by the label or the runner; use the label syntax")
-        if not value or " " in value:
-            raise ValueError(f"config {label!r}: option {key}={value!r} needs one value without spaces")
-        canon.append((key, value))
-    return Config(algorithm, her, per, tuple(canon))
-
 
 # ----------------------------------------------------------------------------------------------------------------
 # presets

@@ -1,0 +1,216 @@
+"""The run-label language that benchmarks/run.py and benchmarks/report.py share.
+
+A label is the paper's name of a configuration, ``ALGORITHM [COMPONENTS] [OPTIONS]``:
+
+* ALGORITHM: ``Baseline``, ``HiER`` (``--hier``), ``ISE`` (``--ise self-paced``), ``HiER+`` (both).
+* COMPONENTS: an optional bracket with ``HER`` and/or ``PER`` joined by ``&`` (``[HER & PER]``).
+  HER is *off* unless named: ``Baseline`` = ``--no-her --no-per --no-hier --ise none``, ``HiER+ [HER]`` =
+  ``--her --no-per --hier --ise self-paced`` (the paper's names; the scripts' own ``--her`` default is on).
+* OPTIONS (ablations): brackets of ``key=value`` items, comma-separated or in separate brackets:
+    ``lambda=fix|predefined|ama`` (``fix -30`` also sets Z_lambda) -> ``--hier-lambda-mode`` [``--hier-lambda-fix``]
+    ``xi=fix|prioritized`` (``fix 0.25`` also sets Z_xi)        -> ``--hier-xi-mode`` [``--hier-xi``]
+    ``ise=predefined|self-paced|control|control-adaptive``        -> ``--ise``
+    ``<script-flag>=<value>`` any other kebab-case flag of the scripts, passed as ``--<flag> <value>``
+                              (``true``/``false`` give ``--<flag>``/``--no-<flag>``), e.g. ``hier-ama-m=0``.
+  ``lambda``/``xi`` need HiER or HiER+, ``ise`` needs ISE or HiER+. Examples: ``HiER [lambda=ama, hier-ama-m=0]``,
+  ``HiER+ [HER] [xi=fix 0.25]``, ``ISE [HER] [ise=control]``.
+
+Labels are parsed case-insensitively and canonicalised: components in the order HER, PER; options in the
+order lambda, xi, ise, then the others sorted; options equal to the paper defaults the scripts already use are
+dropped (``lambda=predefined``, ``lambda=fix -20`` -> ``lambda=fix``, ``ise=self-paced``, ``xi=fix 0.5``
+without PER, ``xi=prioritized`` with PER). So ``HiER+ [HER] [xi=fix 0.5]`` *is* ``HiER+ [HER]``.
+
+A run of td3_hier.py or ddpg_hier.py is reported with its algorithm in front (``TD3 HiER+``); SAC runs carry none.
+"""
+
+import re
+from dataclasses import dataclass
+
+ALGORITHMS = {"baseline": ("Baseline", False, False), "hier": ("HiER", True, False),
+              "ise": ("ISE", False, True), "hier+": ("HiER+", True, True)}  # name -> (canonical, hier, ise)
+AGENTS = ("sac", "td3", "ddpg")  # report order; SAC labels carry no prefix
+COMPONENTS = ("HER", "PER")
+LAMBDA_MODES = ("fix", "predefined", "ama")
+XI_MODES = ("fix", "prioritized")
+ISE_MODES = ("predefined", "self-paced", "control", "control-adaptive")
+DEFAULT_LAMBDA_FIX = -20.0  # the scripts' --hier-lambda-fix
+DEFAULT_XI = 0.5  # the scripts' --hier-xi
+# flags the label grammar or benchmarks/run.py sets: neither a raw option nor --extra may name them
+RESERVED = {"her", "no-her", "per", "no-per", "hier", "no-hier", "ise", "hier-lambda-mode", "hier-lambda-fix",
+            "hier-xi-mode", "hier-xi", "env-id", "seed", "total-timesteps", "eval-freq", "eval-episodes",
+            "checkpoint-freq", "runs-dir", "run-name", "resume"}
+FLAG_NAME = re.compile(r"^[a-z][a-z0-9]*(-[a-z0-9]+)*$")
+
+
+def _flag(name, value):
+    """``--name value``; ``--name=value`` when the value starts with '-' so it cannot read as a flag."""
+    return [f"--{name}={value}"] if value.startswith("-") else [f"--{name}", value]
+
+
+@dataclass(frozen=True)
+class Config:
+    algorithm: str  # canonical: Baseline, HiER, ISE, HiER+
+    her: bool
+    per: bool
+    options: tuple = ()  # canonical ((key, value), ...), paper defaults dropped
+
+    @property
+    def hier(self):
+        return ALGORITHMS[self.algorithm.lower()][1]
+
+    @property
+    def ise(self):
+        return ALGORITHMS[self.algorithm.lower()][2]
+
+    @property
+    def components(self):
+        return [c for c, on in zip(COMPONENTS, (self.her, self.per)) if on]
+
+    @property
+    def label(self):
+        text = self.algorithm + (f" [{' & '.join(self.components)}]" if self.components else "")
+        return text + (" [" + ", ".join(f"{k}={v}" for k, v in self.options) + "]" if self.options else "")
+
+    @property
+    def slug(self):
+        parts = [self.algorithm.lower().replace("+", "plus")]
+        if self.components:
+            parts.append("-".join(self.components).lower())
+        parts += [re.sub(r"[^a-z0-9.-]", "-", f"{k}-{v}".lower().replace(" ", "-")) for k, v in self.options]
+        return "_".join(parts)
+
+    @property
+    def flags(self):
+        opts = dict(self.options)
+        out = ["--her" if self.her else "--no-her", "--per" if self.per else "--no-per",
+               "--hier" if self.hier else "--no-hier", "--ise", opts.get("ise", "self-paced") if self.ise else "none"]
+        for key, value in self.options:
+            if key in ("lambda", "xi"):
+                mode, *num = value.split()
+                out += ["--hier-lambda-mode" if key == "lambda" else "--hier-xi-mode", mode]
+                out += _flag("hier-lambda-fix" if key == "lambda" else "hier-xi", num[0]) if num else []
+            elif value in ("true", "false"):
+                out.append(f"--{key}" if value == "true" else f"--no-{key}")
+            elif key != "ise":
+                out += _flag(key, value)
+        return out
+
+
+def _mode(label, key, value, modes, default, fix_default):
+    """The canonical ``lambda=`` / ``xi=`` value, or None when it is the scripts' default."""
+    words = value.lower().split()
+    if not words or words[0] not in modes or len(words) > 2 or (len(words) == 2 and words[0] != "fix"):
+        raise ValueError(f"config {label!r}: {key}={value!r}, expected one of {', '.join(modes)} (only fix takes a number)")
+    num = None
+    if len(words) == 2:
+        try:
+            num = float(words[1])
+        except ValueError:
+            raise ValueError(f"config {label!r}: {key}: {words[1]!r} is not a number") from None
+        if key == "xi" and not 0.0 <= num <= 1.0:
+            raise ValueError(f"config {label!r}: xi={value!r}, the share must be in [0, 1]")
+    text = words[0] + (f" {num:g}" if num is not None and num != fix_default else "")
+    return None if text == default else text
+
+
+def parse_config(label):
+    """Parse a config label (module docstring) into its canonical Config; ValueError names what is wrong."""
+    m = re.fullmatch(r"\s*([A-Za-z]+\+?)\s*((?:\[[^\[\]]*\]\s*)*)", label)
+    if not m:
+        raise ValueError(f"config {label!r}: expected 'ALGORITHM [COMPONENTS] [key=value, ...]'")
+    if m.group(1).lower() not in ALGORITHMS:
+        raise ValueError(f"config {label!r}: unknown algorithm {m.group(1)!r} (one of Baseline, HiER, ISE, HiER+)")
+    algorithm, hier, ise = ALGORITHMS[m.group(1).lower()]
+    comps, options, seen_components = set(), {}, False
+    for body in re.findall(r"\[([^\[\]]*)\]", m.group(2)):
+        items = [x.strip() for x in re.split(r"[&,]", body)]
+        if not any(items):
+            raise ValueError(f"config {label!r}: empty brackets")
+        if "=" not in body:  # a components bracket
+            if seen_components:
+                raise ValueError(f"config {label!r}: name the components in one bracket, e.g. [HER & PER]")
+            seen_components = True
+            for item in items:
+                if item.upper() not in COMPONENTS or item.upper() in comps:
+                    raise ValueError(f"config {label!r}: bad component {item!r} (HER and/or PER, each once)")
+                comps.add(item.upper())
+            continue
+        for item in (x.strip() for x in body.split(",")):
+            if "=" not in item:
+                raise ValueError(f"config {label!r}: {item!r} in an options bracket is not key=value "
+                                 "(components go in their own bracket: [HER] [xi=fix 0.25])")
+            key, value = (s.strip() for s in item.split("=", 1))
+            if key.lower() in options:
+                raise ValueError(f"config {label!r}: option {key.lower()!r} given twice")
+            options[key.lower()] = " ".join(value.split())
+    her, per = "HER" in comps, "PER" in comps
+
+    canon = []
+    if "lambda" in options or "xi" in options:
+        if not hier:
+            raise ValueError(f"config {label!r}: lambda= and xi= need HiER or HiER+")
+        for key, modes, default, fix in (("lambda", LAMBDA_MODES, "predefined", DEFAULT_LAMBDA_FIX),
+                                         ("xi", XI_MODES, "prioritized" if per else "fix", DEFAULT_XI)):
+            text = _mode(label, key, options.pop(key), modes, default, fix) if key in options else None
+            canon += [(key, text)] if text else []
+    if "ise" in options:
+        value = options.pop("ise").lower()
+        if not ise:
+            raise ValueError(f"config {label!r}: ise= needs ISE or HiER+")
+        if value not in ISE_MODES:
+            raise ValueError(f"config {label!r}: ise={value!r}, expected one of {', '.join(ISE_MODES)}")
+        canon += [("ise", value)] if value != "self-paced" else []
+    for key in sorted(options):
+        value = options[key]
+        if not FLAG_NAME.match(key):
+            raise ValueError(f"config {label!r}: option {key!r} is neither lambda, xi, ise nor a kebab-case flag")
+        if key in RESERVED or key.startswith("no-") and key[3:] in RESERVED:
+            raise ValueError(f"config {label!r}: --{key} is set by the label or the runner; use the label syntax")
+        if not value or " " in value:
+            raise ValueError(f"config {label!r}: option {key}={value!r} needs one value without spaces")
+        canon.append((key, value))
+    return Config(algorithm, her, per, tuple(canon))
+
+
+def _on(value):
+    return str(value).strip().lower() in ("1", "true", "yes", "on", "y", "t")
+
+
+def run_label(args):
+    """The label of a run from its args.json / config.json: ``config`` when set (run.py's label), else the paper's
+    name of its flags (``hier``, ``ise``, ``her``, ``per``); a non-SAC run gets its algorithm in front."""
+    algo = str(args.get("algo") or "sac").lower()
+    label = str(args.get("config") or "").strip()
+    if not label:
+        ise = str(args.get("ise")).strip().lower() not in ("", "none", "false", "off", "no", "0")
+        name = next(n for n, h, i in ALGORITHMS.values() if (h, i) == (_on(args.get("hier")), ise))
+        label = Config(name, _on(args.get("her")), _on(args.get("per"))).label
+    if algo != "sac" and not label.upper().startswith(algo.upper() + " "):
+        label = f"{algo.upper()} {label}"
+    return label
+
+
+def split_label(label):
+    """(agent, Config or None when the rest is not a label): "TD3 HiER+" -> ("td3", Config("HiER+", ...))."""
+    head, _, rest = label.partition(" ")
+    agent = head.lower() if head.lower() in AGENTS[1:] else "sac"
+    try:
+        return agent, parse_config(rest if agent != "sac" else label)
+    except ValueError:
+        return agent, None
+
+
+def sort_key(label):
+    """The paper's table order: agent, then Baseline / HiER / ISE / HiER+, then none / HER / PER / HER & PER."""
+    agent, cfg = split_label(label)
+    if cfg is None:
+        return (AGENTS.index(agent), 9, 9, label)
+    return (AGENTS.index(agent), list(ALGORITHMS).index(cfg.algorithm.lower()), cfg.her + 2 * cfg.per, label)
+
+
+def default_pairs(labels):
+    """Every non-Baseline config vs each Baseline config of the same agent and components."""
+    parsed = {lbl: split_label(lbl) for lbl in labels}
+    family = {lbl: (agent, cfg.her, cfg.per) for lbl, (agent, cfg) in parsed.items() if cfg}
+    base = [lbl for lbl in family if parsed[lbl][1].algorithm == "Baseline"]
+    return [(x, y) for x in family if x not in base for y in base if family[y] == family[x]]

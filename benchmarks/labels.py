@@ -26,8 +26,12 @@ A run of td3_hier.py or ddpg_hier.py is reported with its algorithm in front (``
 import re
 from dataclasses import dataclass
 
-ALGORITHMS = {"baseline": ("Baseline", False, False), "hier": ("HiER", True, False),
-              "ise": ("ISE", False, True), "hier+": ("HiER+", True, True)}  # name -> (canonical, hier, ise)
+ALGORITHMS = {
+    "baseline": ("Baseline", False, False),
+    "hier": ("HiER", True, False),
+    "ise": ("ISE", False, True),
+    "hier+": ("HiER+", True, True),
+}  # name -> (canonical, hier, ise)
 AGENTS = ("sac", "td3", "ddpg")  # report order; SAC labels carry no prefix
 COMPONENTS = ("HER", "PER")
 LAMBDA_MODES = ("fix", "predefined", "ama")
@@ -36,9 +40,28 @@ ISE_MODES = ("predefined", "self-paced", "control", "control-adaptive")
 DEFAULT_LAMBDA_FIX = -20.0  # the scripts' --hier-lambda-fix
 DEFAULT_XI = 0.5  # the scripts' --hier-xi
 # flags the label grammar or benchmarks/run.py sets: neither a raw option nor --extra may name them
-RESERVED = {"her", "no-her", "per", "no-per", "hier", "no-hier", "ise", "hier-lambda-mode", "hier-lambda-fix",
-            "hier-xi-mode", "hier-xi", "env-id", "seed", "total-timesteps", "eval-freq", "eval-episodes",
-            "checkpoint-freq", "runs-dir", "run-name", "resume"}
+RESERVED = {
+    "her",
+    "no-her",
+    "per",
+    "no-per",
+    "hier",
+    "no-hier",
+    "ise",
+    "hier-lambda-mode",
+    "hier-lambda-fix",
+    "hier-xi-mode",
+    "hier-xi",
+    "env-id",
+    "seed",
+    "total-timesteps",
+    "eval-freq",
+    "eval-episodes",
+    "checkpoint-freq",
+    "runs-dir",
+    "run-name",
+    "resume",
+}
 FLAG_NAME = re.compile(r"^[a-z][a-z0-9]*(-[a-z0-9]+)*$")
 
 
@@ -82,8 +105,9 @@ class Config:
     @property
     def flags(self):
         opts = dict(self.options)
-        out = ["--her" if self.her else "--no-her", "--per" if self.per else "--no-per",
-               "--hier" if self.hier else "--no-hier", "--ise", opts.get("ise", "self-paced") if self.ise else "none"]
+        switches = (("her", self.her), ("per", self.per), ("hier", self.hier))
+        out = [f"--{flag}" if on else f"--no-{flag}" for flag, on in switches]
+        out += ["--ise", opts.get("ise", "self-paced") if self.ise else "none"]
         for key, value in self.options:
             if key in ("lambda", "xi"):
                 mode, *num = value.split()
@@ -96,11 +120,12 @@ class Config:
         return out
 
 
-def _mode(label, key, value, modes, default, fix_default):
+def _mode(label, key, value, default):
     """The canonical ``lambda=`` / ``xi=`` value, or None when it is the scripts' default."""
+    modes, fix_default = (LAMBDA_MODES, DEFAULT_LAMBDA_FIX) if key == "lambda" else (XI_MODES, DEFAULT_XI)
     words = value.lower().split()
     if not words or words[0] not in modes or len(words) > 2 or (len(words) == 2 and words[0] != "fix"):
-        raise ValueError(f"config {label!r}: {key}={value!r}, expected one of {', '.join(modes)} (only fix takes a number)")
+        raise ValueError(f"config {label!r}: {key}={value!r}, expected one of {', '.join(modes)} (fix takes a number)")
     num = None
     if len(words) == 2:
         try:
@@ -137,8 +162,7 @@ def parse_config(label):
             continue
         for item in (x.strip() for x in body.split(",")):
             if "=" not in item:
-                raise ValueError(f"config {label!r}: {item!r} in an options bracket is not key=value "
-                                 "(components go in their own bracket: [HER] [xi=fix 0.25])")
+                raise ValueError(f"config {label!r}: {item!r} is not key=value (components go in their own bracket)")
             key, value = (s.strip() for s in item.split("=", 1))
             if key.lower() in options:
                 raise ValueError(f"config {label!r}: option {key.lower()!r} given twice")
@@ -149,17 +173,18 @@ def parse_config(label):
     if "lambda" in options or "xi" in options:
         if not hier:
             raise ValueError(f"config {label!r}: lambda= and xi= need HiER or HiER+")
-        for key, modes, default, fix in (("lambda", LAMBDA_MODES, "predefined", DEFAULT_LAMBDA_FIX),
-                                         ("xi", XI_MODES, "prioritized" if per else "fix", DEFAULT_XI)):
-            text = _mode(label, key, options.pop(key), modes, default, fix) if key in options else None
-            canon += [(key, text)] if text else []
+        lam = _mode(label, "lambda", options.pop("lambda", "predefined"), "predefined")
+        xi_default = "prioritized" if per else "fix"
+        xi = _mode(label, "xi", options.pop("xi", xi_default), xi_default)
+        canon += [(key, text) for key, text in (("lambda", lam), ("xi", xi)) if text]
     if "ise" in options:
         value = options.pop("ise").lower()
         if not ise:
             raise ValueError(f"config {label!r}: ise= needs ISE or HiER+")
         if value not in ISE_MODES:
             raise ValueError(f"config {label!r}: ise={value!r}, expected one of {', '.join(ISE_MODES)}")
-        canon += [("ise", value)] if value != "self-paced" else []
+        if value != "self-paced":
+            canon.append(("ise", value))
     for key in sorted(options):
         value = options[key]
         if not FLAG_NAME.match(key):

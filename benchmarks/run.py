@@ -7,43 +7,27 @@
     python benchmarks/run.py --preset table4 --results /shared/hier --print-commands > cmds.txt   # SLURM / parallel
     python benchmarks/run.py --list-presets
 
-Config labels
--------------
-A label is the paper's name of a configuration, ``ALGORITHM [COMPONENTS] [OPTIONS]``, e.g. ``Baseline [HER]``,
-``HiER+ [HER] [xi=fix 0.25]``, ``ISE [HER] [ise=control]``: the grammar is in benchmarks/labels.py (shared with
-report.py). A label is canonicalised (``HiER+ [HER] [xi=fix 0.5]`` *is* ``HiER+ [HER]``): the same run folder,
-shared by every preset that contains it. The canonical label is what ``config.json`` records.
+A label is the paper's name of a configuration (``Baseline [HER]``, ``HiER+ [HER] [xi=fix 0.25]``, ...; the grammar
+is in benchmarks/labels.py). Labels are canonicalised: ``HiER+ [HER] [xi=fix 0.5]`` *is* ``HiER+ [HER]``, the same
+run folder in every preset that holds it. Presets: the paper's tables and figures (SAC unless named; 5e5 steps,
+evaluation every 1e4 steps with 100 episodes, seeds 1..10, each overridable by the flags), see ``--list-presets``.
 
-Runs
-----
-Each run is ``<results>/<script stem>__<env id>__<config slug>__s<seed>/`` (e.g.
-``sac_hier__PandaSlide-v3__hierplus_her__s1``; the slug is the canonical label in lower case: ``+`` -> ``plus``,
-parts joined by ``_``). The name does not encode the budget or ``--extra``: use one ``--results`` folder per
-budget (a warning is printed when an existing run folder was made with a different command). The runner passes
-``--env-id --seed --total-timesteps --eval-freq --eval-episodes <config flags> [--checkpoint-freq]
---runs-dir <results> --run-name <name> --threads 1 <extra>`` and writes ``config.json``
-(``{"config", "script", "env_id", "seed", "command"}``) into the run folder before it launches.
+A run is ``<results>/<script stem>__<env id>__<config slug>__s<seed>/`` (``sac_hier__PandaSlide-v3__hierplus_her__s1``:
+the slug is the canonical label in lower case, ``+`` -> ``plus``). The name holds neither the budget nor ``--extra``:
+use one ``--results`` folder per budget (a warning says when a run folder was made with another command). A run gets
+``--env-id --seed --total-timesteps --eval-freq --eval-episodes <config flags> [--checkpoint-freq] --runs-dir
+<results> --run-name <name> --threads 1 <extra>``, and its folder a ``config.json`` (config, script, env_id, seed,
+command) before it starts. ``summary.json`` in the folder: finished, skipped; else ``checkpoint.pt``: resumed with
+``--resume <run dir>/checkpoint.pt``; else started afresh. Runs go seed-major, so a cut grid holds whole seeds.
 
-State of a run folder: ``summary.json`` present -> finished, skipped; else ``checkpoint.pt`` present -> relaunched
-with ``--resume <run dir>/checkpoint.pt`` appended to the same flags; else launched fresh (the script rewrites
-its ``eval.csv``). Runs are ordered seed-major (all configs of seed 1 first), so a cut grid holds whole seeds.
-
-Each run is a subprocess with ``OMP_NUM_THREADS=1 MKL_NUM_THREADS=1``, its stdout and stderr in
-``<run dir>/stdout.log`` (appended on resume). One progress line per finished run; failed runs (non-zero exit, or
-no ``summary.json``) are listed at the end with their exit code and log tail, and the exit code is then 1.
-Ctrl-C (or SIGTERM) sends SIGTERM to the running children (they checkpoint), waits for them
-(``--term-timeout``), and exits with 130; rerunning the same command resumes.
-
-``--print-commands`` prints, for every run that is not finished, one complete shell command
-(``env OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 <python> <script> ...``), and nothing else on stdout. All paths in it
-are absolute (interpreter, script, ``--runs-dir``, ``--resume``), so it runs from any directory; redirect its
-output yourself (``> <run dir>/stdout.log 2>&1``). It also writes each run's ``config.json``, so the report can
-name runs that were launched elsewhere. ``--dry-run`` only lists what would run, resume or be skipped, and
-writes nothing (with ``--print-commands``: prints the commands, writes nothing).
-
-Presets (the paper's tables and figures, SAC unless named; budget 5e5 steps, eval every 1e4 steps with
-100 episodes, seeds 1..10, each overridable by the flags) are listed by ``--list-presets``.
+Each run is a subprocess (``OMP_NUM_THREADS=1 MKL_NUM_THREADS=1``) writing ``<run dir>/stdout.log`` (appended on
+resume); a line per finished run; failed runs (non-zero exit or no summary.json) are listed at the end with their
+log tail, and the exit code is 1. Ctrl-C or SIGTERM: the running runs get SIGTERM (they checkpoint), are waited for
+(``--term-timeout``), exit code 130; the same command resumes. ``--print-commands`` prints one shell command per
+unfinished run, with absolute paths, and nothing else (and writes their config.json); ``--dry-run`` lists what
+would run, resume or be skipped and writes nothing.
 """
+
 import argparse
 import json
 import os
@@ -72,34 +56,45 @@ ALL16 = [f"{a}{c}" for a in ("Baseline", "HiER", "ISE", "HiER+") for c in ("", "
 FOUR = ["Baseline", "Baseline [HER]", "HiER", "HiER [HER]"]
 
 
-def _preset(description, env_ids, configs, scripts=("sac_hier.py",), **budget):
-    return {"description": description, "scripts": list(scripts), "env_ids": list(env_ids),
-            "configs": list(configs), **PAPER_BUDGET, **budget}
+def _preset(what, env_ids, configs, scripts=("sac_hier.py",)):
+    return {"description": what, "scripts": list(scripts), "env_ids": env_ids, "configs": configs, **PAPER_BUDGET}
 
 
 PRESETS = {
-    "table3": _preset("Tab. 3: Panda-Gym, the 3 simplified configs", PANDA,
-                      ["Baseline [HER]", "HiER [HER]", "HiER+ [HER]"]),
+    "table3": _preset(
+        "Tab. 3: Panda-Gym, the 3 simplified configs", PANDA, ["Baseline [HER]", "HiER [HER]", "HiER+ [HER]"]
+    ),
     "table4": _preset("Tab. 4/5: Panda-Gym, all 16 configs (HER, PER, ISE, HiER)", PANDA, ALL16),
     "table6": _preset("Tab. 6: Fetch (paper: v2, here v4)", FETCH, FOUR),
     "table7": _preset("Tab. 7: PointMaze mazes (gamma 1 is the scripts' maze default)", MAZES, FOUR),
-    "table8": _preset("Tab. 8 / Fig. 16: E2H-ISE c modes with/without HER and HiER, no PER, PandaSlide",
-                      ["PandaSlide-v3"],
-                      [f"{a}{c} [ise={m}]" for a in ("ISE", "HiER+") for c in ("", " [HER]") for m in ISE_MODES]),
-    "table9": _preset("Tab. 9 / Fig. 17: TD3 and DDPG without HER (the authors' runs), Baseline vs HiER+, Panda-Gym",
-                      PANDA, ["Baseline", "HiER+"], scripts=("td3_hier.py", "ddpg_hier.py")),
-    "fig13-14": _preset("Figs. 13a-b/14: lambda modes, no HER/PER/ISE, PandaSlide (ama: M = 0 as in the caption)",
-                        ["PandaSlide-v3"],
-                        ["Baseline", "HiER [lambda=fix]", "HiER [lambda=predefined]",
-                         "HiER [lambda=ama, hier-ama-m=0]"]),
-    "fig15": _preset("Figs. 13c/15: xi modes, HER + ISE, no PER, PandaSlide (ISE [HER]: without HiER)",
-                     ["PandaSlide-v3"],
-                     ["ISE [HER]", "HiER+ [HER] [xi=fix 0.25]", "HiER+ [HER] [xi=fix 0.5]",
-                      "HiER+ [HER] [xi=prioritized]"]),
-    "smoke": _preset("tiny check of the harness: 1 env, 2 configs, 1 seed, 2000 steps", ["PandaPush-v3"],
-                     ["Baseline [HER]", "HiER+ [HER]"], total_timesteps=2000, eval_freq=1000, eval_episodes=5,
-                     seeds=[1]),
+    "table8": _preset(
+        "Tab. 8 / Fig. 16: E2H-ISE c modes with/without HER and HiER, no PER, PandaSlide",
+        ["PandaSlide-v3"],
+        [f"{a}{c} [ise={m}]" for a in ("ISE", "HiER+") for c in ("", " [HER]") for m in ISE_MODES],
+    ),
+    "table9": _preset(
+        "Tab. 9 / Fig. 17: TD3 and DDPG without HER (the authors' runs), Baseline vs HiER+, Panda-Gym",
+        PANDA,
+        ["Baseline", "HiER+"],
+        ["td3_hier.py", "ddpg_hier.py"],
+    ),
+    "fig13-14": _preset(
+        "Figs. 13a-b/14: lambda modes, no HER/PER/ISE, PandaSlide (ama: M = 0 as in the caption)",
+        ["PandaSlide-v3"],
+        ["Baseline", "HiER [lambda=fix]", "HiER [lambda=predefined]", "HiER [lambda=ama, hier-ama-m=0]"],
+    ),
+    "fig15": _preset(
+        "Figs. 13c/15: xi modes, HER + ISE, no PER, PandaSlide (ISE [HER]: without HiER)",
+        ["PandaSlide-v3"],
+        ["ISE [HER]", "HiER+ [HER] [xi=fix 0.25]", "HiER+ [HER] [xi=fix 0.5]", "HiER+ [HER] [xi=prioritized]"],
+    ),
+    "smoke": _preset(
+        "tiny check of the harness: 1 env, 2 configs, 1 seed, 2000 steps",
+        ["PandaPush-v3"],
+        ["Baseline [HER]", "HiER+ [HER]"],
+    ),
 }
+PRESETS["smoke"].update(total_timesteps=2000, eval_freq=1000, eval_episodes=5, seeds=[1])
 
 # ----------------------------------------------------------------------------------------------------------------
 # the grid
@@ -134,33 +129,30 @@ def run_name(script, env_id, config, seed):
     return f"{stem}__{re.sub(r'[^A-Za-z0-9._-]', '-', env_id)}__{config.slug}__s{seed}"
 
 
-def expand(scripts, env_ids, configs, seeds, total_timesteps, eval_freq, eval_episodes, results,
-           python=sys.executable, script_dir=ROOT, checkpoint_freq=None, extra=()):
-    """The grid as Runs, seed-major; labels are parsed and de-duplicated by their canonical form."""
+def expand(grid, results, python=sys.executable, script_dir=ROOT, checkpoint_freq=None, extra=()):
+    """The grid (a preset's keys) as Runs, seed-major; labels are parsed and de-duplicated by their canonical form."""
     for token in extra:
         name = token.split("=", 1)[0]
         if name.startswith("--") and (name[2:] in RESERVED or name[2:].startswith("no-") and name[3:] in RESERVED):
             raise ValueError(f"--extra may not set {name}: the label, the runner or its own flag sets it")
     parsed = {}
-    for label in configs:
+    for label in grid["configs"]:
         cfg = parse_config(label)
-        parsed.setdefault(cfg.slug, cfg)
-        if parsed[cfg.slug] != cfg:
+        if parsed.setdefault(cfg.slug, cfg) != cfg:
             raise ValueError(f"configs {parsed[cfg.slug].label!r} and {cfg.label!r} have the same slug")
-    results = os.path.abspath(results)
-    scripts = [os.path.abspath(s if os.path.isabs(s) else os.path.join(script_dir, s)) for s in dict.fromkeys(scripts)]
-    runs = []
-    for seed in dict.fromkeys(seeds):
-        for script in scripts:
-            for env_id in dict.fromkeys(env_ids):
+    results, runs = os.path.abspath(results), []
+    budget = "--total-timesteps {total_timesteps} --eval-freq {eval_freq} --eval-episodes {eval_episodes}".format(
+        **grid
+    )
+    checkpoint = ["--checkpoint-freq", str(checkpoint_freq)] if checkpoint_freq is not None else []
+    for seed in dict.fromkeys(grid["seeds"]):
+        for script in dict.fromkeys(grid["scripts"]):
+            script = os.path.abspath(os.path.join(script_dir, script))
+            for env_id in dict.fromkeys(grid["env_ids"]):
                 for cfg in parsed.values():
                     name = run_name(script, env_id, cfg, seed)
-                    cmd = [python, script, "--env-id", env_id, "--seed", str(seed),
-                           "--total-timesteps", str(total_timesteps), "--eval-freq", str(eval_freq),
-                           "--eval-episodes", str(eval_episodes), *cfg.flags]
-                    if checkpoint_freq is not None:
-                        cmd += ["--checkpoint-freq", str(checkpoint_freq)]
-                    cmd += ["--runs-dir", results, "--run-name", name, "--threads", "1", *extra]
+                    cmd = [python, script, "--env-id", env_id, "--seed", str(seed), *budget.split(), *cfg.flags]
+                    cmd += [*checkpoint, "--runs-dir", results, "--run-name", name, "--threads", "1", *extra]
                     runs.append(Run(script, env_id, cfg, seed, name, os.path.join(results, name), tuple(cmd)))
     return runs
 
@@ -169,9 +161,9 @@ def write_config(run):
     """config.json: what the report needs to name the run (written before every launch)."""
     os.makedirs(run.run_dir, exist_ok=True)
     path = os.path.join(run.run_dir, "config.json")
+    config = {"config": run.config.label, "script": os.path.basename(run.script), "env_id": run.env_id}
     with open(path + ".tmp", "w") as f:
-        json.dump({"config": run.config.label, "script": os.path.basename(run.script), "env_id": run.env_id,
-                   "seed": run.seed, "command": list(run.command)}, f, indent=2)
+        json.dump({**config, "seed": run.seed, "command": list(run.command)}, f, indent=2)
     os.replace(path + ".tmp", path)
 
 
@@ -183,8 +175,8 @@ def warn_if_changed(run):
     except (OSError, ValueError):
         return
     if list(old[2:]) != list(run.command[2:]):
-        print(f"warning: {run.name} was set up with another command (see its config.json); its state is used "
-              "as it is: use another --results folder for another budget", file=sys.stderr)
+        why = "its state is used as it is: use another --results folder for another budget"
+        print(f"warning: {run.name} was set up with another command (see its config.json); {why}", file=sys.stderr)
 
 
 def child_env():
@@ -222,8 +214,8 @@ def run_pool(jobs, workers, term_timeout=120.0, poll=0.05, out=None):
                     log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} resumed from {run.checkpoint} ===\n")
                     log.flush()
                 try:  # own session: a terminal Ctrl-C reaches the runner only, which then sends SIGTERM
-                    proc = subprocess.Popen(run.argv(state), stdout=log, stderr=subprocess.STDOUT,
-                                            stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+                    io = {"stdout": log, "stderr": subprocess.STDOUT, "stdin": subprocess.DEVNULL}
+                    proc = subprocess.Popen(run.argv(state), env=env, start_new_session=True, **io)
                 except OSError as e:
                     log.write(f"cannot start: {e}\n")
                     log.close()
@@ -257,8 +249,8 @@ def run_pool(jobs, workers, term_timeout=120.0, poll=0.05, out=None):
         return failed, False
     except KeyboardInterrupt:
         procs = [item[0] for item in running]
-        print(f"\ninterrupted: sending SIGTERM to {len(procs)} running run(s), waiting up to {term_timeout:.0f} s "
-              "for them to checkpoint", file=sys.stderr, flush=True)
+        what = f"sending SIGTERM to {len(procs)} running run(s), waiting up to {term_timeout:.0f} s"
+        print(f"\ninterrupted: {what} for them to checkpoint", file=sys.stderr, flush=True)
         for p in procs:
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
@@ -293,9 +285,7 @@ def _count(text):
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="Label syntax, run folders and resuming: see the module docstring.")
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--preset", choices=sorted(PRESETS), help="a paper table/figure grid (--list-presets)")
     p.add_argument("--list-presets", action="store_true", help="list the presets with their run counts and exit")
     p.add_argument("--scripts", nargs="+", help="training scripts, relative to --script-dir (default: sac_hier.py)")
@@ -311,10 +301,8 @@ def parse_args(argv=None):
     p.add_argument("--results", help="folder that holds the run folders (required unless --list-presets)")
     p.add_argument("--python", default=sys.executable, help="interpreter of the runs (default: this one)")
     p.add_argument("--script-dir", default=ROOT, help="where the scripts are (default: the project root)")
-    p.add_argument("--term-timeout", type=float, default=120.0,
-                   help="seconds to wait for SIGTERM-ed runs to checkpoint on Ctrl-C before killing them")
-    p.add_argument("--print-commands", action="store_true",
-                   help="print one shell command per unfinished run (absolute paths) and nothing else")
+    p.add_argument("--term-timeout", type=float, default=120.0, help="seconds for SIGTERM-ed runs to checkpoint")
+    p.add_argument("--print-commands", action="store_true", help="print a shell command per unfinished run, only")
     p.add_argument("--dry-run", action="store_true", help="list what would run, resume or be skipped")
     args = p.parse_args(argv)
     if args.list_presets:
@@ -328,11 +316,11 @@ def parse_args(argv=None):
 
 def grid_from_args(args):
     """The preset's grid (or the paper budget) with the given flags on top."""
-    base = PRESETS[args.preset] if args.preset else {"scripts": ["sac_hier.py"], **PAPER_BUDGET}
-    pick = {k: getattr(args, k) if getattr(args, k) is not None else base.get(k)
-            for k in ("scripts", "env_ids", "configs", "seeds", "total_timesteps", "eval_freq", "eval_episodes")}
-    return expand(**pick, results=args.results, python=args.python, script_dir=args.script_dir,
-                  checkpoint_freq=args.checkpoint_freq, extra=shlex.split(args.extra))
+    grid = PRESETS[args.preset] if args.preset else {"scripts": ["sac_hier.py"], **PAPER_BUDGET}
+    keys = ("scripts", "env_ids", "configs", "seeds", "total_timesteps", "eval_freq", "eval_episodes")
+    grid = {k: getattr(args, k) if getattr(args, k) is not None else grid.get(k) for k in keys}
+    extra = shlex.split(args.extra)
+    return expand(grid, args.results, args.python, args.script_dir, args.checkpoint_freq, extra)
 
 
 def list_presets(out=None):
@@ -340,9 +328,9 @@ def list_presets(out=None):
     for name, pre in PRESETS.items():
         n = len(pre["scripts"]) * len(pre["env_ids"]) * len({parse_config(c).slug for c in pre["configs"]})
         n *= len(pre["seeds"])
-        print(f"{name:9s} {n:4d} runs  {len(pre['scripts'])} script(s) x {len(pre['env_ids'])} env(s) x "
-              f"{len(pre['configs'])} configs x {len(pre['seeds'])} seed(s), {pre['total_timesteps']} steps: "
-              f"{pre['description']}", file=out)
+        grid = f"{len(pre['scripts'])} script(s) x {len(pre['env_ids'])} env(s) x {len(pre['configs'])} configs"
+        grid += f" x {len(pre['seeds'])} seed(s), {pre['total_timesteps']} steps"
+        print(f"{name:9s} {n:4d} runs  {grid}: {pre['description']}", file=out)
         for c in pre["configs"]:
             print(f"{'':15s}{c!r:44s} {' '.join(parse_config(c).flags)}", file=out)
 
@@ -367,25 +355,24 @@ def main(argv=None):
                 print(shlex.join(["env", "OMP_NUM_THREADS=1", "MKL_NUM_THREADS=1", *run.argv(state)]))
         return 0
     counts = {s: sum(st == s for _, st in jobs) for s in ("done", "resume", "fresh")}
+    todo = f"{counts['fresh']} to run, {counts['resume']} to resume, {counts['done']}"
     if args.dry_run:
         for run, state in jobs:
             what = {"done": "skip   ", "resume": "resume ", "fresh": "run    "}[state]
             print(what + run.name + (f"  (from {run.checkpoint})" if state == "resume" else ""))
-        print(f"{len(jobs)} runs: {counts['fresh']} to run, {counts['resume']} to resume, "
-              f"{counts['done']} finished (skipped)")
+        print(f"{len(jobs)} runs: {todo} finished (skipped)")
         return 0
     missing = sorted({run.script for run in runs if not os.path.exists(run.script)})
     if missing:
         parser.error("missing script(s): " + ", ".join(missing))
+    print(f"{len(jobs)} runs in {os.path.abspath(args.results)}: {todo} finished (skipped); {args.workers} worker(s)")
     todo = [(run, state) for run, state in jobs if state != "done"]
-    print(f"{len(jobs)} runs in {os.path.abspath(args.results)}: {counts['fresh']} to run, {counts['resume']} to "
-          f"resume, {counts['done']} finished (skipped); {args.workers} worker(s)", flush=True)
     t0 = time.time()
     failed, interrupted = run_pool(todo, args.workers, term_timeout=args.term_timeout)
     if interrupted:
         return 130
-    print(f"{len(todo) - len(failed)} finished, {len(failed)} failed, {counts['done']} skipped "
-          f"in {time.time() - t0:.0f} s")
+    done = f"{len(todo) - len(failed)} finished, {len(failed)} failed, {counts['done']} skipped"
+    print(f"{done} in {time.time() - t0:.0f} s")
     for run, why in failed:
         log = os.path.join(run.run_dir, "stdout.log")
         print(f"\nFAILED {run.name}: {why}; last lines of {log}:\n{log_tail(log)}", end="")

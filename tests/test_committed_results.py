@@ -36,12 +36,17 @@ def test_committed_runs_have_eval_and_args():
         assert len(lines) >= 2, f"{d}: eval.csv has no evaluations"
 
 
+@pytest.mark.slow
 def test_readme_results_block_is_the_report_of_committed_runs(tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text(open(os.path.join(ROOT, "README.md")).read())
-    cmd = [sys.executable, "benchmarks/report.py", RUNS, "--out", str(tmp_path / "out"), "--readme", str(readme), "--no-plots"]
+    out = tmp_path / "out"
+    cmd = [sys.executable, "benchmarks/report.py", RUNS, "--out", str(out), "--readme", str(readme), "--no-plots"]
     subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
     assert results_block(readme) == results_block(os.path.join(ROOT, "README.md")), (
         "README results block is stale: rerun python benchmarks/report.py benchmarks/results/runs "
         "--out benchmarks/results/report --readme README.md"
     )
+    committed = os.path.join(ROOT, "benchmarks", "results", "report", "summary.json")
+    strict = json.load(open(committed), parse_constant=lambda c: pytest.fail(f"{c} in {committed}: not strict JSON"))
+    assert strict == json.load(open(out / "summary.json")), f"{committed} is stale: rerun the command above"

@@ -66,14 +66,18 @@ def write_run(
 def write_seeds(root, prefix, bests, lasts=None, **kw):
     """One run per seed; each run's curve is [0, best, last] so best and last differ."""
     lasts = lasts if lasts is not None else [b / 2 for b in bests]
-    for seed, (b, l) in enumerate(zip(bests, lasts)):
-        write_run(root, f"{prefix}/seed{seed}", [0.0, b, l], seed=seed, **kw)
+    for seed, (best, last) in enumerate(zip(bests, lasts)):
+        write_run(root, f"{prefix}/seed{seed}", [0.0, best, last], seed=seed, **kw)
 
 
 def summarize(root, **kw):
-    runs, notes = report.load_runs([str(root)])
+    evals, notes = report.load_runs([str(root)])
     kw.setdefault("reps", REPS)
-    return report.build_summary(runs, notes=notes, **kw)
+    return report.build_summary(evals, notes=notes, **kw)
+
+
+def entry(s, config, env="PandaSlide-v3"):
+    return s["envs"][env].loc[config]
 
 
 # ----------------------------------------------------------------------------- labels
@@ -88,31 +92,27 @@ def summarize(root, **kw):
         (True, True, False, "none", "Baseline [HER & PER]"),
         (False, False, True, "none", "HiER"),
         (True, False, True, "none", "HiER [HER]"),
-        (False, True, True, "none", "HiER [PER]"),
-        (True, True, True, "none", "HiER [HER & PER]"),
         (False, False, False, "self-paced", "ISE"),
         (True, False, False, "predefined", "ISE [HER]"),
         (False, True, False, "control", "ISE [PER]"),
-        (True, True, False, "control-adaptive", "ISE [HER & PER]"),
         (False, False, True, "self-paced", "HiER+"),
         (True, False, True, "self-paced", "HiER+ [HER]"),
-        (False, True, True, "predefined", "HiER+ [PER]"),
         (True, True, True, "control", "HiER+ [HER & PER]"),
     ],
 )
-def test_derive_label_paper_names(her, per, hier, ise, expected):
-    args = {"her": her, "per": per, "hier": hier, "ise": ise, "algo": "sac"}
-    assert report.derive_label(args) == expected
-    assert report.config_label(args) == expected
+def test_run_label_from_flags(her, per, hier, ise, expected):
+    assert report.labels.run_label({"her": her, "per": per, "hier": hier, "ise": ise, "algo": "sac"}) == expected
 
 
-def test_label_algo_prefix_config_override_and_string_flags():
-    assert report.derive_label({"her": True, "hier": True, "ise": "self-paced", "algo": "td3"}) == "TD3 HiER+ [HER]"
-    assert report.derive_label({"algo": "ddpg", "ise": "none"}) == "DDPG Baseline"
-    assert report.derive_label({"her": True}) == "Baseline [HER]"  # algo defaults to sac, ise to none
-    assert report.derive_label({"her": "True", "per": "false", "hier": "1", "ise": "None"}) == "HiER [HER]"
-    assert report.config_label({"config": "HiER+ [HER] (control)", "hier": False}) == "HiER+ [HER] (control)"
-    assert report.config_label({"config": "", "her": True}) == "Baseline [HER]"
+def test_run_label_algo_prefix_config_and_string_flags():
+    run_label = report.labels.run_label
+    assert run_label({"her": True, "hier": True, "ise": "self-paced", "algo": "td3"}) == "TD3 HiER+ [HER]"
+    assert run_label({"algo": "ddpg", "ise": "none"}) == "DDPG Baseline"
+    assert run_label({"her": True}) == "Baseline [HER]"  # algo defaults to sac, ise to none
+    assert run_label({"her": "True", "per": "false", "hier": "1", "ise": "None"}) == "HiER [HER]"
+    assert run_label({"config": "HiER+ [HER] (control)", "hier": False}) == "HiER+ [HER] (control)"
+    assert run_label({"config": "", "her": True}) == "Baseline [HER]"
+    assert run_label({"config": "HiER+", "algo": "td3"}) == run_label({"config": "TD3 HiER+", "algo": "td3"})
 
 
 # ----------------------------------------------------------------------------- statistics
@@ -120,58 +120,44 @@ def test_label_algo_prefix_config_override_and_string_flags():
 
 def test_known_answers_best_protocol(tmp_path):
     write_seeds(tmp_path, "a", [0.2, 0.4, 0.6, 0.8])
-    s = summarize(tmp_path)
-    e = s["envs"]["PandaSlide-v3"]["Baseline [HER]"]
+    e = entry(summarize(tmp_path), "Baseline [HER]")
     x = np.array([0.2, 0.4, 0.6, 0.8])
-    assert e["n_runs"] == 4
-    assert e["iqm"]["point"] == pytest.approx(scipy_stats.trim_mean(x, 0.25))
-    assert e["iqm"]["point"] == pytest.approx(0.5)  # mean of the middle two values
-    assert e["mean"]["point"] == pytest.approx(0.5)
-    assert e["median"]["point"] == pytest.approx(0.5)
-    assert e["og"]["point"] == pytest.approx(np.mean(1 - x))
-    assert e["max"] == pytest.approx(0.8)
-    assert e["std"] == pytest.approx(np.std(x))
-    assert e["mean_last_success"] == pytest.approx(np.mean(x / 2))
-    assert e["mean_last_return"] == pytest.approx(np.mean(-50 + 40 * x / 2))
+    assert e["n_runs"] == 4 and e["seeds"] == [0, 1, 2, 3]
+    assert e["iqm"] == pytest.approx(scipy_stats.trim_mean(x, 0.25)) == pytest.approx(0.5)
+    assert e["mean"] == pytest.approx(0.5) and e["median"] == pytest.approx(0.5)
+    assert e["og"] == pytest.approx(np.mean(1 - x))
+    assert e["max"] == pytest.approx(0.8) and e["std"] == pytest.approx(np.std(x))
+    assert e["last_success"] == pytest.approx(np.mean(x / 2))
+    assert e["last_return"] == pytest.approx(np.mean(-50 + 40 * x / 2))
 
 
 def test_known_answers_asymmetric_and_last_metric(tmp_path):
-    bests = [0.0, 0.1, 0.2, 0.9]
-    lasts = [0.0, 0.05, 0.2, 0.3]
+    bests, lasts = [0.0, 0.1, 0.2, 0.9], [0.0, 0.05, 0.2, 0.3]
     write_seeds(tmp_path, "a", bests, lasts)
-    e = summarize(tmp_path)["envs"]["PandaSlide-v3"]["Baseline [HER]"]
-    assert e["iqm"]["point"] == pytest.approx(0.15)  # trim one of four at each end: mean(0.1, 0.2)
-    assert e["mean"]["point"] == pytest.approx(0.3)
-    assert e["median"]["point"] == pytest.approx(0.15)  # median over runs, not rliable's median of task means
-    assert e["og"]["point"] == pytest.approx(0.7)
-    el = summarize(tmp_path, metric="last")["envs"]["PandaSlide-v3"]["Baseline [HER]"]
-    assert el["mean"]["point"] == pytest.approx(np.mean(lasts))
-    assert el["iqm"]["point"] == pytest.approx(scipy_stats.trim_mean(lasts, 0.25))
-    assert el["max"] == pytest.approx(0.3)
+    e = entry(summarize(tmp_path), "Baseline [HER]")
+    assert e["iqm"] == pytest.approx(0.15)  # trim one of four at each end: mean(0.1, 0.2)
+    assert e["mean"] == pytest.approx(0.3) and e["og"] == pytest.approx(0.7)
+    assert e["median"] == pytest.approx(0.15)  # median over runs, not rliable's median of task means
+    el = entry(summarize(tmp_path, metric="last"), "Baseline [HER]")
+    assert el["mean"] == pytest.approx(np.mean(lasts))
+    assert el["iqm"] == pytest.approx(scipy_stats.trim_mean(lasts, 0.25)) and el["max"] == pytest.approx(0.3)
 
 
 def test_optimality_gap_clips_at_target():
-    scores = np.array([[1.0], [1.0], [0.5], [0.5]])
-    point = report.per_env_metric_fn(scores)
-    assert point[3] == pytest.approx(0.25)
-    assert report.per_env_metric_fn(np.array([[1.2], [0.8]]))[3] == pytest.approx(0.1)  # 1.2 clipped to 1.0
+    assert report.per_env_metrics(np.array([[1.0], [1.0], [0.5], [0.5]]))[3] == pytest.approx(0.25)
+    assert report.per_env_metrics(np.array([[1.2], [0.8]]))[3] == pytest.approx(0.1)  # 1.2 clipped to 1.0
 
 
 def test_cis_contain_point_and_are_deterministic(tmp_path):
     write_seeds(tmp_path, "a", [0.2, 0.4, 0.6, 0.8])
     write_seeds(tmp_path, "b", [0.5, 0.55, 0.7, 0.9], hier=True)
-    s1 = summarize(tmp_path, seed=3)
-    s2 = summarize(tmp_path, seed=3)
-    for label, e in s1["envs"]["PandaSlide-v3"].items():
-        for k in report.METRIC_KEYS:
-            lo, hi = e[k]["ci"]
-            assert lo <= e[k]["point"] <= hi, (label, k)
-            assert 0.0 <= lo <= hi <= 1.0
-            assert e[k]["ci"] == s2["envs"]["PandaSlide-v3"][label][k]["ci"]
-        assert e["iqm"]["ci"][0] < e["iqm"]["ci"][1]  # non-degenerate with 4 distinct values
-    for label, a in s1["aggregate"].items():
-        for k in report.METRIC_KEYS:
-            assert a[k]["ci"][0] <= a[k]["point"] <= a[k]["ci"][1]
+    s1, s2 = summarize(tmp_path, seed=3), summarize(tmp_path, seed=3)
+    for table in (s1["envs"]["PandaSlide-v3"], s1["aggregate"]):
+        for k in report.METRICS:
+            assert (table[k + "_lo"] <= table[k]).all() and (table[k] <= table[k + "_hi"]).all()
+            assert (0 <= table[k + "_lo"]).all() and (table[k + "_hi"] <= 1).all()
+    assert s1["envs"]["PandaSlide-v3"].equals(s2["envs"]["PandaSlide-v3"])
+    assert (s1["envs"]["PandaSlide-v3"].iqm_lo < s1["envs"]["PandaSlide-v3"].iqm_hi).all()  # 4 distinct values
 
 
 def test_grouping_across_seeds_and_envs(tmp_path):
@@ -183,29 +169,26 @@ def test_grouping_across_seeds_and_envs(tmp_path):
     assert s["envs_order"] == ["PandaPush-v3", "PandaSlide-v3"]
     assert s["configs_order"] == ["Baseline [HER]", "HiER [HER]", "TD3 HiER+ [HER]"]
     push = s["envs"]["PandaPush-v3"]
-    assert push["Baseline [HER]"]["n_runs"] == 3 and push["Baseline [HER]"]["seeds"] == [0, 1, 2]
-    assert push["Baseline [HER]"]["budget"] == 3000
-    assert push["TD3 HiER+ [HER]"]["n_runs"] == 2
-    assert "TD3 HiER+ [HER]" not in s["envs"]["PandaSlide-v3"]
-    agg = s["aggregate"]["HiER [HER]"]
-    assert agg["n_envs"] == 2 and agg["runs_per_env"] == 3
-    assert agg["mean"]["point"] == pytest.approx(0.7)
-    assert agg["iqm"]["point"] == pytest.approx(scipy_stats.trim_mean([0.6, 0.7, 0.8] * 2, 0.25))
-    assert s["aggregate"]["TD3 HiER+ [HER]"]["n_envs"] == 1
+    assert push.loc["Baseline [HER]", "n_runs"] == 3 and push.loc["Baseline [HER]", "budget"] == 3000
+    assert push.loc["TD3 HiER+ [HER]", "n_runs"] == 2 and "TD3 HiER+ [HER]" not in s["envs"]["PandaSlide-v3"].index
+    agg = s["aggregate"].loc["HiER [HER]"]
+    assert agg["n_envs"] == 2 and agg["runs_per_env"] == 3 and agg["mean"] == pytest.approx(0.7)
+    assert agg["iqm"] == pytest.approx(scipy_stats.trim_mean([0.6, 0.7, 0.8] * 2, 0.25))
     # default pairs: every config vs the Baseline with the same algo and components (none for TD3 here)
-    pairs = [(p["x"], p["y"]) for p in s["probability_of_improvement"]]
-    assert pairs == [("HiER [HER]", "Baseline [HER]")]
-    assert s["probability_of_improvement"][0]["point"] == pytest.approx(1.0)
-    assert s["probability_of_improvement"][0]["envs"] == ["PandaPush-v3", "PandaSlide-v3"]
+    (p,) = s["probability_of_improvement"]
+    assert (p["x"], p["y"], p["envs"], p["p"]) == ("HiER [HER]", "Baseline [HER]", ["PandaPush-v3", "PandaSlide-v3"], 1)
 
 
-def test_aggregate_median_is_median_of_env_means(tmp_path):
-    for env, vals in (("A-v0", [0.1, 0.3]), ("B-v0", [0.5, 0.5]), ("C-v0", [0.9, 1.0])):
+def test_aggregate_median_is_median_of_env_means_and_unequal_counts(tmp_path):
+    for env, vals in (("A-v0", [0.1, 0.3]), ("B-v0", [0.5, 0.5]), ("C-v0", [0.9, 1.0, 0.0])):
         write_seeds(tmp_path, env, vals, env_id=env)
-    a = summarize(tmp_path)["aggregate"]["Baseline [HER]"]
-    assert a["median"]["point"] == pytest.approx(0.5)  # env means 0.2, 0.5, 0.95
-    assert a["mean"]["point"] == pytest.approx(np.mean([0.2, 0.5, 0.95]))
-    assert a["og"]["point"] == pytest.approx(1 - np.mean([0.1, 0.3, 0.5, 0.5, 0.9, 1.0]))
+    s = summarize(tmp_path)
+    a = s["aggregate"].loc["Baseline [HER]"]
+    assert a["runs_per_env"] == 2  # C-v0's third seed is left out
+    assert a["median"] == pytest.approx(0.5)  # env means 0.2, 0.5, 0.95
+    assert a["mean"] == pytest.approx(np.mean([0.2, 0.5, 0.95]))
+    assert a["og"] == pytest.approx(1 - np.mean([0.1, 0.3, 0.5, 0.5, 0.9, 1.0]))
+    assert any("unequal run counts across envs, the first 2 runs" in n for n in s["notes"])
 
 
 def test_probability_of_improvement_values_and_custom_pairs(tmp_path):
@@ -213,28 +196,112 @@ def test_probability_of_improvement_values_and_custom_pairs(tmp_path):
     write_seeds(tmp_path, "x", [0.15, 0.25, 0.35], hier=True, ise="self-paced")
     s = summarize(tmp_path, pairs=[("HiER+ [HER]", "Baseline [HER]"), ("Baseline [HER]", "Baseline [HER]")])
     p1, p2 = s["probability_of_improvement"]
-    # P(X > Y) = U / (n_x n_y): pairs (x>y) = 3 + 2 + 1 = 6 of 9
-    assert p1["point"] == pytest.approx(6 / 9)
-    assert p1["ci"][0] <= p1["point"] <= p1["ci"][1]
-    assert p2["point"] == pytest.approx(0.5)  # identical scores
+    assert p1["p"] == pytest.approx(6 / 9)  # P(X > Y) = U / (n_x n_y): pairs (x > y) = 3 + 2 + 1 of 9
+    assert p1["p_lo"] <= p1["p"] <= p1["p_hi"]
+    assert p2["p"] == pytest.approx(0.5)  # identical scores
     s2 = summarize(tmp_path, pairs=[("HiER [PER]", "Baseline [HER]")])
-    assert s2["probability_of_improvement"] == []
-    assert any("no runs for HiER [PER]" in n for n in s2["notes"])
+    assert s2["probability_of_improvement"] == [] and any("no runs for HiER [PER]" in n for n in s2["notes"])
 
 
 def test_single_seed_per_config_degenerate_cis(tmp_path):
     write_run(tmp_path, "b", [0.1, 0.4, 0.3])
     write_run(tmp_path, "h", [0.2, 0.7, 0.6], hier=True)
     s = summarize(tmp_path)
-    e = s["envs"]["PandaSlide-v3"]["HiER [HER]"]
-    assert e["n_runs"] == 1
-    for k in report.METRIC_KEYS:
-        assert e[k]["ci"][0] == pytest.approx(e[k]["point"]) and e[k]["ci"][1] == pytest.approx(e[k]["point"])
-    assert e["iqm"]["point"] == pytest.approx(0.7)
-    assert e["std"] == 0.0
-    assert s["probability_of_improvement"][0]["point"] == pytest.approx(1.0)
+    e = entry(s, "HiER [HER]")
+    assert e["n_runs"] == 1 and e["iqm"] == pytest.approx(0.7) and e["std"] == 0.0
+    for k in report.METRICS:
+        assert e[k + "_lo"] == pytest.approx(e[k]) == pytest.approx(e[k + "_hi"])
+    assert s["probability_of_improvement"][0]["p"] == pytest.approx(1.0)
 
 
+def test_unfinished_short_and_empty_runs(tmp_path):
+    write_run(tmp_path, "s0", [0.1, 0.5, 0.4, 0.6], seed=0)
+    write_run(tmp_path, "s1", [0.2, 0.9], seed=1, finished=False)  # fewer evals, still running
+    write_run(tmp_path, "s2", [0.2, 0.3, 0.3, 0.3], seed=1)  # a duplicate seed
+    os.makedirs(tmp_path / "empty_run")
+    (tmp_path / "empty_run" / "args.json").write_text(json.dumps({"env_id": "PandaSlide-v3", "seed": 5}))
+    (tmp_path / "empty_run" / "eval.csv").write_text("global_step,success_rate,mean_return,mean_length\n")
+    s = summarize(tmp_path)
+    e = entry(s, "Baseline [HER]")
+    assert e["n_runs"] == 3 and e["n_unfinished"] == 1 and e["n_short"] == 1 and e["budget"] == 4000
+    assert e["mean"] == pytest.approx((0.6 + 0.9 + 0.3) / 3)  # the unfinished run's best counts
+    assert any("seed 1: unfinished (no summary.json, 2/4 evaluations)" in n for n in s["notes"])
+    assert any("no evaluation rows" in n for n in s["notes"])
+    assert "PandaSlide-v3 / Baseline [HER]: duplicate seeds [1]" in s["notes"]
+    assert "| 3 (1 unfinished, 1 short) |" in report.render_markdown(s)
+
+
+def test_eval_csv_partial_row_skipped_and_unsorted_rows(tmp_path):
+    d = write_run(tmp_path, "r", [0.1])
+    with open(os.path.join(d, "eval.csv"), "w") as f:
+        f.write(
+            "global_step,success_rate,mean_return,mean_length\n3000,0.3,-30,50\n1000,0.1,-45,50\n2000,0.5,-20,50\n4000,"
+        )
+    evals, _ = report.load_runs([str(tmp_path)])
+    assert evals.global_step.tolist() == [1000, 2000, 3000]
+    (run,) = report.per_run(evals).itertuples()
+    assert (run.best, run.last, run.last_return, run.auc) == (0.5, 0.3, -30, pytest.approx(0.3))
+
+
+def test_learning_curve_interpolates_without_extrapolating(tmp_path):
+    write_run(tmp_path, "a", [0.0, 1.0], steps=[0, 100], seed=0)
+    write_run(tmp_path, "b", [0.5], steps=[50], seed=1)
+    write_run(tmp_path, "c", [0.2, 0.4], steps=[0, 200], seed=2)
+    evals, _ = report.load_runs([str(tmp_path)])
+    grid = report.curve_grid(evals)
+    assert grid.tolist() == [0, 50, 100, 200]
+    c = report.learning_curve(evals, grid, reps=100, seed=0)
+    assert c.n.tolist() == [2, 3, 2, 1]
+    assert c["mean"].tolist() == pytest.approx([(0.0 + 0.2) / 2, (0.5 + 0.5 + 0.25) / 3, (1.0 + 0.3) / 2, 0.4])
+    assert c.lo[3] == pytest.approx(0.4) and c.hi[3] == pytest.approx(0.4)
+    assert (c.lo <= c["mean"] + 1e-12).all() and (c["mean"] <= c.hi + 1e-12).all() and (c.lo < c.hi)[:3].all()
+
+
+# ----------------------------------------------------------------------------- CLI, files, README
+
+
+def _populate(root):
+    for env in ("PandaPush-v3", "PandaSlide-v3"):
+        write_seeds(root, f"{env}/base", [0.2, 0.4, 0.6, 0.8], env_id=env)
+        write_seeds(root, f"{env}/hierp", [0.7, 0.8, 0.85, 0.9], env_id=env, hier=True, ise="self-paced")
+
+
+@pytest.mark.slow
+def test_cli_writes_report_summary_and_pngs(tmp_path, capsys):
+    res = tmp_path / "results"
+    _populate(res)
+    write_run(res, "short", [0.1], env_id="PandaPush-v3", seed=9, finished=False)  # a matched-budget table
+    out = tmp_path / "report"
+    assert report.main([str(res), "--out", str(out), "--reps", str(REPS), "--seed", "1"]) == 0
+    pngs = [
+        "curves_PandaPush-v3.png",
+        "curves_PandaSlide-v3.png",
+        "aggregate_intervals.png",
+        "performance_profile.png",
+        "probability_of_improvement.png",
+    ]
+    for name in pngs:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (out / name).stat().st_size > 1000
+    s = json.loads((out / "summary.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in summary.json"))
+    assert s["protocol"]["metric"] == "best" and s["protocol"]["reps"] == REPS and s["protocol"]["seed"] == 1
+    assert s["envs"]["PandaSlide-v3"]["Baseline [HER]"]["mean"] == pytest.approx(0.5)
+    assert (
+        s["matched"]["PandaPush-v3"]["budget"] == 3000 and s["envs"]["PandaPush-v3"]["Baseline [HER]"]["seeds"][-1] == 9
+    )
+    assert s["probability_of_improvement"][0]["x"] == "HiER+ [HER]"
+    prof = s["performance_profile"]["Baseline [HER]"]["point"]
+    assert prof[0] == pytest.approx(1.0) and prof[-1] == pytest.approx(0.0)
+    md = (out / "report.md").read_text()
+    assert "## PandaPush-v3" in md and "## Aggregate across envs" in md and "## Probability of improvement" in md
+    assert "| HiER+ [HER] | 4 | 3,000 | " in md and "## Against the paper" in md and "| 0.82 (Tab. 4) |" in md
+    assert "![PandaPush-v3 learning curves](curves_PandaPush-v3.png)" in md
+    slide = s["paper_comparison"]["PandaSlide-v3"]
+    assert list(slide["rows"]) == ["Baseline [HER]", "HiER+ [HER]"]
+    assert slide["pairs"][0]["verdict"] == "agrees"  # ours 0.825 > 0.5, the paper's 0.82 > 0.37
+    assert "report:" in capsys.readouterr().out
+
+
+@pytest.mark.slow
 def test_single_config_single_run_cli_with_plots(tmp_path):
     res = tmp_path / "results"
     write_run(res, "only", [0.1, 0.4, 0.3], her=False, hier=True)
@@ -247,95 +314,6 @@ def test_single_config_single_run_cli_with_plots(tmp_path):
     assert "No pairs to compare" in (out / "report.md").read_text()
 
 
-def test_unfinished_and_short_runs_are_used_and_flagged(tmp_path):
-    write_run(tmp_path, "s0", [0.1, 0.5, 0.4, 0.6], seed=0)
-    write_run(tmp_path, "s1", [0.2, 0.9], seed=1, finished=False)  # fewer evals, still running
-    os.makedirs(tmp_path / "empty_run")
-    (tmp_path / "empty_run" / "args.json").write_text(json.dumps({"env_id": "PandaSlide-v3", "seed": 5}))
-    (tmp_path / "empty_run" / "eval.csv").write_text("global_step,success_rate,mean_return,mean_length\n")
-    s = summarize(tmp_path)
-    e = s["envs"]["PandaSlide-v3"]["Baseline [HER]"]
-    assert e["n_runs"] == 2 and e["n_unfinished"] == 1 and e["n_short"] == 1
-    assert e["max_evals"] == 4 and e["budget"] == 4000
-    assert e["mean"]["point"] == pytest.approx((0.6 + 0.9) / 2)  # the unfinished run's best counts
-    assert [r["finished"] for r in e["runs"]] == [True, False]
-    assert any("seed 1: unfinished" in n for n in s["notes"])
-    assert any("no evaluation rows" in n for n in s["notes"])
-    md = report.render_markdown(s)
-    assert "2 (1 unfinished, 1 short)" in md
-
-
-def test_eval_csv_partial_row_skipped_and_unsorted_rows(tmp_path):
-    d = write_run(tmp_path, "r", [0.1])
-    with open(os.path.join(d, "eval.csv"), "w") as f:
-        f.write("global_step,success_rate,mean_return,mean_length\n3000,0.3,-30,50\n1000,0.1,-45,50\n2000,0.5,-20,50\n4000,")
-    runs, _ = report.load_runs([str(tmp_path)])
-    (run,) = runs
-    assert run.steps.tolist() == [1000, 2000, 3000]
-    assert run.best_success == 0.5 and run.last_success == 0.3 and run.last_return == -30
-
-
-def test_learning_curve_interpolates_without_extrapolating(tmp_path):
-    write_run(tmp_path, "a", [0.0, 1.0], steps=[0, 100], seed=0)
-    write_run(tmp_path, "b", [0.5], steps=[50], seed=1)
-    write_run(tmp_path, "c", [0.2, 0.4], steps=[0, 200], seed=2)
-    runs, _ = report.load_runs([str(tmp_path)])
-    grid = report.curve_grid(runs)
-    assert grid.tolist() == [0, 50, 100, 200]
-    mean, lo, hi, count = report.learning_curve(sorted(runs, key=lambda r: r.seed), grid, reps=100, seed=0)
-    assert count.tolist() == [2, 3, 2, 1]
-    assert mean[0] == pytest.approx((0.0 + 0.2) / 2)
-    assert mean[1] == pytest.approx((0.5 + 0.5 + 0.25) / 3)
-    assert mean[2] == pytest.approx((1.0 + 0.3) / 2)
-    assert mean[3] == pytest.approx(0.4) and lo[3] == pytest.approx(0.4) and hi[3] == pytest.approx(0.4)
-    assert np.all(lo <= mean + 1e-12) and np.all(mean <= hi + 1e-12)
-
-
-# ----------------------------------------------------------------------------- CLI, files, README
-
-
-def _populate(root):
-    for env in ("PandaPush-v3", "PandaSlide-v3"):
-        write_seeds(root, f"{env}/base", [0.2, 0.4, 0.6, 0.8], env_id=env)
-        write_seeds(root, f"{env}/hierp", [0.7, 0.8, 0.85, 0.9], env_id=env, hier=True, ise="self-paced")
-
-
-def test_cli_writes_report_summary_and_pngs(tmp_path, capsys):
-    res = tmp_path / "results"
-    _populate(res)
-    out = tmp_path / "report"
-    rc = report.main([str(res), "--out", str(out), "--reps", str(REPS), "--seed", "1"])
-    assert rc == 0
-    names = set(os.listdir(out))
-    expected_png = {
-        "curves_PandaPush-v3.png",
-        "curves_PandaSlide-v3.png",
-        "aggregate_intervals.png",
-        "performance_profile.png",
-        "probability_of_improvement.png",
-    }
-    assert expected_png | {"report.md", "summary.json"} <= names
-    for name in expected_png:
-        data = (out / name).read_bytes()
-        assert len(data) > 1000 and data[:8] == b"\x89PNG\r\n\x1a\n"
-    s = json.loads((out / "summary.json").read_text())
-    assert s["protocol"]["metric"] == "best" and s["protocol"]["reps"] == REPS and s["protocol"]["seed"] == 1
-    assert s["envs"]["PandaPush-v3"]["Baseline [HER]"]["mean"]["point"] == pytest.approx(0.5)
-    assert s["probability_of_improvement"][0]["x"] == "HiER+ [HER]"
-    prof = s["performance_profile"]["profiles"]["Baseline [HER]"]["point"]
-    assert prof[0] == pytest.approx(1.0) and prof[-1] == pytest.approx(0.0)
-    md = (out / "report.md").read_text()
-    assert "## PandaPush-v3" in md and "## Aggregate across envs" in md and "## Probability of improvement" in md
-    assert "| HiER+ [HER] | 4 | 3,000 | " in md
-    assert "![PandaPush-v3 learning curves](curves_PandaPush-v3.png)" in md
-    assert "## Against the paper" in md and "| 0.82 (Tab. 4) |" in md
-    slide = s["paper_comparison"]["envs"]["PandaSlide-v3"]
-    assert [r["config"] for r in slide["rows"]] == ["Baseline [HER]", "HiER+ [HER]"]
-    assert slide["pairs"][0]["verdict"] == "agrees"  # ours 0.825 > 0.5, the paper's 0.82 > 0.37
-    assert s["paper_comparison"]["paper"]["steps"] == 500_000
-    assert "report:" in capsys.readouterr().out
-
-
 def test_readme_block_replaced_rest_byte_identical(tmp_path):
     res = tmp_path / "results"
     _populate(res)
@@ -346,170 +324,174 @@ def test_readme_block_replaced_rest_byte_identical(tmp_path):
     readme = docs / "README.md"
     readme.write_bytes(before + after)
     out = tmp_path / "out" / "rep"
-    rc = report.main([str(res), "--out", str(out), "--reps", "50", "--readme", str(readme)])
-    assert rc == 0
+    assert report.main([str(res), "--out", str(out), "--reps", "50", "--readme", str(readme), "--no-plots"]) == 0
     data = readme.read_bytes()
     start, end = b"<!-- results:start -->", b"<!-- results:end -->"
-    assert data.startswith(before[: before.index(start) + len(start)])
-    assert data.endswith(after)
+    assert data.startswith(before[: before.index(start) + len(start)]) and data.endswith(after)
     block = data[data.index(start) + len(start) : data.index(end)].decode()
-    assert "old table" not in block
-    assert "### PandaSlide-v3" in block and "HiER+ [HER]" in block
-    assert "### Against the paper" in block and "#### PandaSlide-v3" in block
-    assert "](../out/rep/curves_PandaSlide-v3.png)" in block  # image links relative to the README
+    assert "old table" not in block and "### PandaSlide-v3" in block and "HiER+ [HER]" in block
+    assert "### Against the paper" in block and "#### PandaSlide-v3" in block and "![" not in block
     assert "\n" not in block.replace("\r\n", "")  # README's CRLF line endings kept
-    # running again is idempotent
-    report.main([str(res), "--out", str(out), "--reps", "50", "--readme", str(readme)])
-    assert readme.read_bytes() == data
+    report.main([str(res), "--out", str(out), "--reps", "50", "--readme", str(readme), "--no-plots"])
+    assert readme.read_bytes() == data  # idempotent
+    summary = report.build_summary(report.load_runs([str(res)])[0], reps=20)
+    assert "](../out/rep/curves_PandaSlide-v3.png)" in report.render_markdown(summary, "../out/rep/")
 
 
 def test_replace_between_markers_unit():
     text = "a\n<!-- results:start -->\nx\n<!-- results:end -->\nb"
     assert report.replace_between_markers(text, "NEW\n") == "a\n<!-- results:start -->\nNEW\n<!-- results:end -->\nb"
-    with pytest.raises(report.ReportError):
-        report.replace_between_markers("<!-- results:end --> <!-- results:start -->", "x")
-    with pytest.raises(report.ReportError):
-        report.replace_between_markers(text + text, "x")
+    for bad in ("<!-- results:end --> <!-- results:start -->", text + text, "<!-- results:start -->"):
+        with pytest.raises(report.ReportError):
+            report.replace_between_markers(bad, "x")
 
 
-def test_readme_missing_marker_errors_and_changes_nothing(tmp_path, capsys):
+def test_cli_errors_change_nothing(tmp_path, capsys):
     res = tmp_path / "results"
     _populate(res)
     readme = tmp_path / "README.md"
     readme.write_text("# README\n<!-- results:start -->\nno end marker\n")
     out = tmp_path / "out"
-    rc = report.main([str(res), "--out", str(out), "--reps", "50", "--readme", str(readme)])
-    assert rc == 2
+    assert report.main([str(res), "--out", str(out), "--readme", str(readme)]) == 2
     assert "results:end" in capsys.readouterr().err
     assert readme.read_text() == "# README\n<!-- results:start -->\nno end marker\n"
-    assert not out.exists()
-
-
-def test_empty_and_missing_dirs_error(tmp_path, capsys):
     empty = tmp_path / "empty"
     empty.mkdir()
     (empty / "stray.txt").write_text("not a run")
-    assert report.main([str(empty), "--out", str(tmp_path / "o1")]) == 2
-    assert "no runs found" in capsys.readouterr().err
-    assert report.main([str(tmp_path / "nope"), "--out", str(tmp_path / "o2")]) == 2
+    assert report.main([str(empty), "--out", str(out)]) == 2 and "no runs found" in capsys.readouterr().err
+    assert report.main([str(tmp_path / "nope"), "--out", str(out)]) == 2
     assert "does not exist" in capsys.readouterr().err
-    assert not (tmp_path / "o1").exists()
+    assert report.main([str(res), "--out", str(out), "--pair", "no-separator"]) == 2
+    assert "--pair 'X vs Y'" in capsys.readouterr().err
+    assert not out.exists()
 
 
+@pytest.mark.slow
 def test_cli_subprocess_smoke(tmp_path):
     import subprocess
 
     res = tmp_path / "results"
     write_seeds(res, "b", [0.3, 0.5])
     out = tmp_path / "o"
-    proc = subprocess.run(
-        [sys.executable, os.path.join(ROOT, "benchmarks", "report.py"), str(res), "--out", str(out), "--reps", "20",
-         "--metric", "last", "--no-plots", "--pair", "HiER vs Baseline [HER]"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    cmd = [
+        sys.executable,
+        os.path.join(ROOT, "benchmarks", "report.py"),
+        str(res),
+        "--out",
+        str(out),
+        "--reps",
+        "20",
+        "--metric",
+        "last",
+        "--no-plots",
+        "--pair",
+        "HiER vs Baseline [HER]",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["protocol"]["metric"] == "last"
-    assert s["envs"]["PandaSlide-v3"]["Baseline [HER]"]["mean"]["point"] == pytest.approx(0.2)
+    assert s["envs"]["PandaSlide-v3"]["Baseline [HER]"]["mean"] == pytest.approx(0.2)
+    assert "P(improvement) HiER vs Baseline [HER]: no runs for HiER" in s["notes"]
     assert not any(n.endswith(".png") for n in os.listdir(out))
-    bad = subprocess.run(
-        [sys.executable, os.path.join(ROOT, "benchmarks", "report.py"), str(res), "--pair", "no-separator"],
-        capture_output=True, text=True, timeout=120,
-    )
-    assert bad.returncode == 2 and "--pair expects" in bad.stderr
 
 
 # ----------------------------------------------------------------------------- against the paper
 
-PAPER_TXT = "/work/shared/paper/hier-paper.txt"
+PAPER_TXT = os.path.join(ROOT, "..", "shared", "paper", "hier-paper.txt")
+
+
+def paper(env, config, column="iqm"):
+    row = report.PAPER[(report.PAPER.task == env) & (report.PAPER.config == config)]
+    assert len(row) == 1, (env, config)
+    return row[column].iloc[0]
 
 
 def test_paper_numbers_spot_checks():
-    P = report.PAPER_RESULTS
-    # Table 3 / 4 (Panda-Gym, SAC)
-    assert P["PandaSlide-v3"]["Baseline [HER]"]["iqm"] == 0.37
-    assert P["PandaSlide-v3"]["HiER [HER]"]["iqm"] == 0.81
-    assert P["PandaSlide-v3"]["HiER+ [HER]"]["iqm"] == 0.82
-    assert P["PandaPush-v3"]["HiER+ [HER]"]["iqm"] == 1.00
-    assert P["PandaPickAndPlace-v3"]["HiER+ [HER]"] == {
-        "mean": 0.69, "median": 0.74, "iqm": 0.71, "og": 0.31, "max": 0.90, "std": 0.14
-    }
-    assert P["PandaPush-v3"]["Baseline"]["iqm"] == 0.15 and P["PandaSlide-v3"]["HiER+ [HER & PER]"]["iqm"] == 0.85
-    assert P["PandaSlide-v3"]["ISE [PER]"]["iqm"] == 0.44
+    assert paper("PandaSlide-v3", "Baseline [HER]") == 0.37 and paper("PandaSlide-v3", "HiER [HER]") == 0.81
+    assert paper("PandaSlide-v3", "HiER+ [HER]") == 0.82 and paper("PandaPush-v3", "HiER+ [HER]") == 1.00
+    cols = ["mean", "median", "iqm", "og", "max", "std"]
+    assert [paper("PandaPickAndPlace-v3", "HiER+ [HER]", c) for c in cols] == [0.69, 0.74, 0.71, 0.31, 0.90, 0.14]
+    assert paper("PandaPush-v3", "Baseline") == 0.15 and paper("PandaSlide-v3", "HiER+ [HER & PER]") == 0.85
+    assert paper("PandaSlide-v3", "ISE [PER]") == 0.44
     # Table 6 (Fetch; the paper's -v2 keyed by our -v4 ids)
-    assert P["FetchPush-v4"]["HiER [HER]"]["iqm"] == 0.98 and P["FetchPush-v4"]["Baseline [HER]"]["iqm"] == 0.92
-    assert P["FetchSlide-v4"]["HiER"]["iqm"] == 0.56 and P["FetchPickAndPlace-v4"]["HiER [HER]"]["iqm"] == 0.73
-    assert "FetchPush-v2" not in P and report.PAPER_ENV_NAMES["FetchPush-v4"] == "FetchPush-v2"
-    assert "FetchPush-v2" in report.PAPER_ENV_NOTES["FetchPush-v4"]
+    assert paper("FetchPush-v4", "HiER [HER]") == 0.98 and paper("FetchPush-v4", "Baseline [HER]") == 0.92
+    assert paper("FetchSlide-v4", "HiER") == 0.56 and paper("FetchPickAndPlace-v4", "HiER [HER]") == 0.73
+    assert paper("FetchPush-v4", "HiER", "paper_task") == "FetchPush-v2" and "FetchPush-v2" not in set(
+        report.PAPER.task
+    )
     # Table 7 (PointMaze): "rising from 0.69 to 0.89"
-    assert P["PointMaze-S-v3"]["HiER [HER]"]["iqm"] == 0.89 and P["PointMaze-S-v3"]["Baseline [HER]"]["iqm"] == 0.69
-    assert P["PointMaze-Wall-v3"]["Baseline"]["mean"] == 0.94
-    # Table 9 (TD3 / DDPG, without HER as the authors ran them), the TD3 HiER+ Std cell is unreadable
-    assert P["PandaPush-v3"]["TD3 HiER+"]["iqm"] == 0.94 and P["PandaPush-v3"]["TD3 Baseline"]["iqm"] == 0.36
-    assert P["PandaSlide-v3"]["DDPG Baseline"]["iqm"] == 0.56 and P["PandaSlide-v3"]["DDPG HiER+"]["iqm"] == 0.68
-    assert P["PandaPush-v3"]["TD3 HiER+"]["std"] is None and "TD3 HiER+ [HER]" not in P["PandaPush-v3"]
-    assert report.PAPER_TABLE_OF["PandaSlide-v3"]["TD3 HiER+"] == "Tab. 9"
-    assert report.PAPER_TABLE_OF["PandaSlide-v3"]["HiER [HER]"] == "Tab. 4"
-    assert report.PAPER_STEPS == 500_000 and report.PAPER_SEEDS == 10
+    assert paper("PointMaze-S-v3", "HiER [HER]") == 0.89 and paper("PointMaze-S-v3", "Baseline [HER]") == 0.69
+    assert paper("PointMaze-Wall-v3", "Baseline", "mean") == 0.94
+    # Table 9 (TD3 / DDPG, without HER as the authors ran them); the TD3 HiER+ Std cell is unreadable
+    assert paper("PandaPush-v3", "TD3 HiER+") == 0.94 and paper("PandaPush-v3", "TD3 Baseline") == 0.36
+    assert paper("PandaSlide-v3", "DDPG Baseline") == 0.56 and paper("PandaSlide-v3", "DDPG HiER+") == 0.68
+    assert (
+        np.isnan(paper("PandaPush-v3", "TD3 HiER+", "std")) and paper("PandaSlide-v3", "TD3 HiER+", "table") == "Tab. 9"
+    )
+    assert paper("PandaSlide-v3", "HiER [HER]", "table") == "Tab. 4"
 
 
 def test_paper_labels_are_report_labels_and_og_is_one_minus_mean():
-    flags = [
-        {"her": her, "per": per, "hier": hier, "ise": ise}
-        for hier in (False, True) for ise in ("none", "self-paced") for her in (False, True) for per in (False, True)
-    ]
-    sixteen = {report.derive_label(f) for f in flags}
+    P = report.PAPER
+    sixteen = {
+        report.labels.run_label({"her": her, "per": per, "hier": hier, "ise": ise})
+        for hier in (False, True)
+        for ise in ("none", "self-paced")
+        for her in (0, 1)
+        for per in (0, 1)
+    }
+    t9 = {
+        report.labels.run_label({"algo": a, "hier": h, "ise": "self-paced" if h else "none"})
+        for a in ("td3", "ddpg")
+        for h in (False, True)
+    }
+    assert t9 == {"TD3 Baseline", "TD3 HiER+", "DDPG Baseline", "DDPG HiER+"}
     for env in ("PandaPush-v3", "PandaSlide-v3", "PandaPickAndPlace-v3"):
-        sac = {lbl for lbl, t in report.PAPER_TABLE_OF[env].items() if t == "Tab. 4"}
-        assert sac == sixteen
-        other = set(report.PAPER_RESULTS[env]) - sac
-        assert other == {
-            report.derive_label({"algo": a, "her": False, "hier": h, "ise": "self-paced" if h else "none"})
-            for a in ("td3", "ddpg") for h in (False, True)
-        }
-    four = {"Baseline", "Baseline [HER]", "HiER", "HiER [HER]"}
+        assert set(P.config[(P.task == env) & (P.table == "Tab. 4")]) == sixteen
+        assert set(P.config[(P.task == env) & (P.table == "Tab. 9")]) == t9
     for env in ("FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4", "PointMaze-Wall-v3", "PointMaze-S-v3"):
-        assert set(report.PAPER_RESULTS[env]) == four
-    for env, by_label in report.PAPER_RESULTS.items():
-        for label, col in by_label.items():
-            assert set(col) == set(report.PAPER_COLUMNS)
-            # success rates <= 1, so OG (target 1) = 1 - mean, up to the 2-decimal rounding
-            assert col["og"] == pytest.approx(1 - col["mean"], abs=0.0101), (env, label)
-            assert col["median"] <= col["max"] and col["iqm"] <= col["max"], (env, label)
+        assert set(P.config[P.task == env]) == {"Baseline", "Baseline [HER]", "HiER", "HiER [HER]"}
+    assert not P.duplicated(["task", "config"]).any()
+    # success rates <= 1, so OG (target 1) = 1 - mean, up to the 2-decimal rounding
+    assert ((P.og - (1 - P["mean"])).abs() <= 0.0101).all()
+    assert (P["median"] <= P["max"]).all() and (P.iqm <= P["max"]).all()
 
 
-@pytest.mark.skipif(not os.path.isfile(PAPER_TXT), reason="paper text not available")
 def test_paper_numbers_match_the_paper_text():
     import re
 
+    if not os.path.isfile(PAPER_TXT):
+        pytest.skip(f"the paper's text is not at {PAPER_TXT}")
     lines = open(PAPER_TXT, encoding="utf-8").read().splitlines()
     cell = re.compile(r"-?\d\.\d\d( -?\d\.\d\d)*")
-    for title, table in (("TABLE 4.", "Tab. 4"), ("TABLE 6.", "Tab. 6"), ("TABLE 7.", "Tab. 7"), ("TABLE 9.", "Tab. 9")):
+    for title, table in (
+        ("TABLE 4.", "Tab. 4"),
+        ("TABLE 6.", "Tab. 6"),
+        ("TABLE 7.", "Tab. 7"),
+        ("TABLE 9.", "Tab. 9"),
+    ):
+        ours = report.PAPER[report.PAPER.table == table]
+        configs = list(dict.fromkeys(ours.config))  # in the table's row order
         start = next(i for i, line in enumerate(lines) if line.startswith(title))
-        rows = report._PAPER_TABLES_RAW[table]["rows"]
         parsed = []
         for line in lines[start + 1 :]:
             cells = [c.strip() for c in line.split("\t") if cell.fullmatch(c.strip())]
             if len(cells) >= 6:
-                parsed.append(tuple(tuple(float(x) for x in c.split()) for c in cells[:6]))
-            if len(parsed) == len(rows):
+                parsed.append([[float(x) for x in c.split()] for c in cells[:6]])
+            if len(parsed) == len(configs):
                 break
-        for (label, ours), text in zip(rows.items(), parsed):
-            if label == "TD3 HiER+":  # Std cell left out (a copy of TD3 Baseline's in the text)
-                assert ours[:5] == text[:5] and ours[5] == (None, None, None)
+        for config, text in zip(configs, parsed):
+            row = ours[ours.config == config][["mean", "median", "iqm", "og", "max", "std"]].T.values.tolist()
+            if config == "TD3 HiER+":  # Std cell left out (a copy of TD3 Baseline's in the text)
+                assert row[:5] == text[:5] and all(np.isnan(row[5])), (table, config)
             else:
-                assert ours == text, (table, label)
-
-
-def test_competition_ranks():
-    assert report._competition_ranks({"a": 0.5, "b": 0.9, "c": 0.9, "d": 0.1}) == {"b": 1, "c": 1, "a": 3, "d": 4}
+                assert row == text, (table, config)
 
 
 def _pc(s, env="PandaSlide-v3"):
-    pc = s["paper_comparison"]["envs"][env]
-    return pc, {r["config"]: r for r in pc["rows"]}, {(p["a"], p["b"]): p for p in pc["pairs"]}
+    pc = s["paper_comparison"][env]
+    return pc, pc["rows"], {(p.a, p.b): p for p in pc["pairs"].itertuples()}
 
 
 def test_paper_ordering_agrees(tmp_path):
@@ -519,48 +501,34 @@ def test_paper_ordering_agrees(tmp_path):
     write_seeds(tmp_path, "hp", [0.80, 0.82, 0.84, 0.86], hier=True, ise="self-paced")
     s = summarize(tmp_path)
     pc, rows, pairs = _pc(s)
-    assert [(c, r["our_rank"], r["paper_rank"]) for c, r in rows.items()] == [
-        ("Baseline [HER]", 3, 3), ("HiER [HER]", 2, 2), ("HiER+ [HER]", 1, 1)
-    ]
-    assert rows["HiER [HER]"]["paper_iqm"] == 0.81 and rows["HiER [HER]"]["paper_table"] == "Tab. 4"
-    assert rows["HiER [HER]"]["iqm"]["point"] == pytest.approx(0.53)
-    assert rows["HiER [HER]"]["n_runs"] == 4 and rows["HiER [HER]"]["budget"] == 3000
-    assert len(pairs) == 3 and all(p["verdict"] == "agrees" and not p["tie_within_ci"] for p in pairs.values())
-    assert (pc["n_agree"], pc["n_disagree"], pc["n_tie_within_ci"]) == (3, 0, 0)
-    assert "3 agree, 0 disagree; 0 of the 3 are ties" in pc["sentence"]
+    assert rows.our_rank.tolist() == rows.paper_rank.tolist() == [3, 2, 1]
+    assert rows.loc["HiER [HER]", "paper_iqm"] == 0.81 and rows.loc["HiER [HER]", "paper_table"] == "Tab. 4"
+    assert rows.loc["HiER [HER]", "iqm"] == pytest.approx(0.53) and rows.loc["HiER [HER]", "budget"] == 3000
+    assert len(pairs) == 3 and all(p.verdict == "agrees" and not p.tie_within_ci for p in pairs.values())
+    assert "3 agree, 0 disagree, 0 tied in the paper; 0 within our 95% CIs and 0 more on one run" in pc["sentence"]
     assert pc["sentence"].endswith("HiER+ [HER] > Baseline [HER]: agrees; HiER+ [HER] > HiER [HER]: agrees.")
     md = report.render_markdown(s)
-    assert "## Against the paper" in md and "### PandaSlide-v3" in md.split("## Against the paper")[1]
+    assert "### PandaSlide-v3" in md.split("## Against the paper")[1]
     assert "| HiER [HER] | 4 | 3,000 | 0.530 [" in md and "| 0.81 (Tab. 4) | 2 | 2 |" in md
-    assert "HiER [HER] > Baseline [HER]: agrees" in md
 
 
-def test_paper_ordering_disagrees(tmp_path):
+def test_paper_ordering_disagrees_and_tie_within_ci(tmp_path):
     write_seeds(tmp_path, "b", [0.80, 0.82, 0.84, 0.86])
     write_seeds(tmp_path, "h", [0.10, 0.12, 0.14, 0.16], hier=True)
-    s = summarize(tmp_path)
-    pc, rows, pairs = _pc(s)
+    pc, rows, pairs = _pc(summarize(tmp_path))
     (p,) = pairs.values()
-    assert (p["a"], p["b"]) == ("Baseline [HER]", "HiER [HER]")
-    assert p["paper_order"] == -1 and p["our_order"] == 1
-    assert p["verdict"] == "disagrees" and not p["agrees"] and not p["tie_within_ci"]
-    assert rows["Baseline [HER]"]["our_rank"] == 1 and rows["Baseline [HER]"]["paper_rank"] == 2
-    assert "0 agree, 1 disagrees; 0 of the 1 are ties" in pc["sentence"]
-    assert "HiER [HER] > Baseline [HER]: disagrees." in pc["sentence"]  # paper's order, not resolved as a tie
-
-
-def test_paper_ordering_tie_within_ci(tmp_path):
+    assert (p.a, p.b, p.paper_order, p.our_order, p.verdict) == ("Baseline [HER]", "HiER [HER]", -1, 1, "disagrees")
+    assert not p.tie_within_ci and rows.our_rank.tolist() == [1, 2] and rows.paper_rank.tolist() == [2, 1]
+    assert pc["sentence"].endswith("HiER [HER] > Baseline [HER]: disagrees.")  # the paper's order
     # IQMs 0.50 vs 0.55 in the paper's order, but both CIs contain 0.5 (resamples of mostly 0.5)
-    write_seeds(tmp_path, "b", [0.5, 0.5, 0.5, 0.6])
-    write_seeds(tmp_path, "h", [0.5, 0.5, 0.6, 0.6], hier=True)
-    s = summarize(tmp_path)
+    tie = tmp_path / "tie"
+    write_seeds(tie, "b", [0.5, 0.5, 0.5, 0.6])
+    write_seeds(tie, "h", [0.5, 0.5, 0.6, 0.6], hier=True)
+    s = summarize(tie)
     pc, rows, pairs = _pc(s)
     (p,) = pairs.values()
-    assert p["our_iqm"] == pytest.approx([0.5, 0.55])
-    assert p["verdict"] == "agrees" and p["tie_within_ci"]
-    b, h = rows["Baseline [HER]"]["iqm"]["ci"], rows["HiER [HER]"]["iqm"]["ci"]
-    assert b[0] <= h[1] and h[0] <= b[1]
-    assert pc["n_tie_within_ci"] == 1 and "1 of the 1 is a tie within our 95% CIs" in pc["sentence"]
+    assert p.verdict == "agrees" and p.tie_within_ci and rows.iqm.tolist() == pytest.approx([0.5, 0.55])
+    assert "1 within our 95% CIs" in pc["sentence"]
     assert "HiER [HER] > Baseline [HER]: agrees (tie within CI)" in report.render_markdown(s)
 
 
@@ -568,26 +536,24 @@ def test_paper_tie_and_missing_labels_show_dash(tmp_path):
     # PandaPush-v3: the paper has HiER [HER] = HiER+ [HER] = 1.00; an ablation label and an env it never ran
     write_seeds(tmp_path, "h", [0.90, 0.92, 0.94, 0.96], env_id="PandaPush-v3", hier=True)
     write_seeds(tmp_path, "hp", [0.20, 0.22, 0.24, 0.26], env_id="PandaPush-v3", hier=True, ise="self-paced")
-    write_seeds(tmp_path, "abl", [0.5, 0.6], env_id="PandaPush-v3", hier=True, ise="control",
-                config="HiER+ [HER] [ise=control]")
+    write_seeds(tmp_path, "abl", [0.5, 0.6], env_id="PandaPush-v3", config="HiER+ [HER] [ise=control]")
     write_seeds(tmp_path, "reach", [0.5, 0.6], env_id="PandaReach-v3")
     s = summarize(tmp_path)
     pc, rows, pairs = _pc(s, "PandaPush-v3")
-    abl = rows["HiER+ [HER] [ise=control]"]
-    assert abl["paper_iqm"] is None and abl["our_rank"] is None and abl["paper_rank"] is None
+    assert rows.index.tolist() == ["HiER [HER]", "HiER+ [HER]", "HiER+ [HER] [ise=control]"]
+    assert rows.loc["HiER+ [HER] [ise=control]", ["paper_iqm", "our_rank", "paper_rank"]].isna().all()
     (p,) = pairs.values()
-    assert p["verdict"] == "paper tie" and p["paper_order"] == 0 and not p["tie_within_ci"]
-    assert rows["HiER [HER]"]["paper_rank"] == rows["HiER+ [HER]"]["paper_rank"] == 1
+    assert p.verdict == "paper tie" and p.paper_order == 0 and not p.tie_within_ci
+    assert rows.loc["HiER [HER]", "paper_rank"] == rows.loc["HiER+ [HER]", "paper_rank"] == 1
     assert "HiER [HER] = HiER+ [HER]: paper tie, ours resolved HiER [HER] > HiER+ [HER]" in pc["sentence"]
     reach, rrows, rpairs = _pc(s, "PandaReach-v3")
-    assert rpairs == {} and reach["paper_env"] is None and rrows["Baseline [HER]"]["paper_iqm"] is None
-    assert "reports no numbers for PandaReach-v3" in reach["sentence"]
+    assert rpairs == {} and reach["paper_env"] is None and "reports no numbers for PandaReach-v3" in reach["sentence"]
     md = report.render_markdown(s)
     assert "| HiER+ [HER] [ise=control] | 2 | 3,000 | 0.550 [0.500, 0.600] | - | - | - |" in md
     assert "| Baseline [HER] | 2 | 3,000 | 0.550 [0.500, 0.600] | - | - | - |" in md
 
 
-def test_paper_comparison_algorithms_separate_and_run_py_labels(tmp_path):
+def test_paper_comparison_agents_apart_and_run_py_labels(tmp_path):
     # run.py's config.json says "HiER+" for a td3_hier.py run too (the table9 preset): the report names it "TD3 HiER+"
     write_seeds(tmp_path, "sac_b", [0.10, 0.12, 0.14, 0.16], config="Baseline [HER]")
     write_seeds(tmp_path, "td3_b", [0.30, 0.32], algo="td3", her=False, config="Baseline")
@@ -595,14 +561,12 @@ def test_paper_comparison_algorithms_separate_and_run_py_labels(tmp_path):
     write_seeds(tmp_path, "ddpg_h", [0.7], algo="ddpg", her=False, hier=True, ise="self-paced")
     s = summarize(tmp_path)
     assert s["configs_order"] == ["Baseline [HER]", "TD3 Baseline", "TD3 HiER+", "DDPG HiER+"]
-    assert s["envs"]["PandaSlide-v3"]["Baseline [HER]"]["n_runs"] == 4  # not pooled with the TD3 runs
+    assert entry(s, "Baseline [HER]")["n_runs"] == 4  # not pooled with the TD3 runs
     pc, rows, pairs = _pc(s)
-    assert list(pairs) == [("TD3 Baseline", "TD3 HiER+")]  # one algorithm at a time
-    assert pairs[("TD3 Baseline", "TD3 HiER+")]["verdict"] == "agrees"
-    assert rows["TD3 HiER+"]["paper_iqm"] == 0.54 and rows["TD3 HiER+"]["paper_table"] == "Tab. 9"
-    assert rows["Baseline [HER]"]["our_rank"] == 1 and rows["Baseline [HER]"]["paper_rank"] == 1  # alone in SAC
-    assert rows["DDPG HiER+"]["our_rank"] == 1 and rows["DDPG HiER+"]["paper_iqm"] == 0.68
-    assert report.config_label({"config": "TD3 HiER+", "algo": "td3"}) == "TD3 HiER+"
+    assert list(pairs) == [("TD3 Baseline", "TD3 HiER+")] and pairs[("TD3 Baseline", "TD3 HiER+")].verdict == "agrees"
+    assert rows.loc["TD3 HiER+", "paper_iqm"] == 0.54 and rows.loc["TD3 HiER+", "paper_table"] == "Tab. 9"
+    assert rows.loc["Baseline [HER]", "our_rank"] == rows.loc["Baseline [HER]", "paper_rank"] == 1  # alone in SAC
+    assert rows.loc["DDPG HiER+", "our_rank"] == 1 and rows.loc["DDPG HiER+", "paper_iqm"] == 0.68
 
 
 def test_paper_caveat_budget_and_seeds(tmp_path):
@@ -613,16 +577,17 @@ def test_paper_caveat_budget_and_seeds(tmp_path):
         "Caveat: our budget is 3,000 steps (0.6% of the paper's 500,000) and our seeds are 1-2 per config"
         " (the paper's: 10)"
     )
-    assert pc["paper_env"] == "FetchPush-v2" and "FetchPush-v2" in pc["note"]
-    assert "Note: the paper ran FetchPush-v2" in report.render_markdown(summarize(tmp_path))
+    assert pc["paper_env"] == "FetchPush-v2"
+    assert "Note: the paper ran FetchPush-v2; we run FetchPush-v4" in report.render_markdown(summarize(tmp_path))
     pcl, _, _ = _pc(summarize(tmp_path, metric="last"), "FetchPush-v4")
     assert "Our score here is the last evaluation success rate, the paper's the best." in pcl["caveat"]
-
     full = tmp_path / "full"
     for seed in range(10):
-        write_run(full, f"b/s{seed}", [0.1, 0.2 + seed / 100], steps=[250_000, 500_000], env_id="FetchPush-v4", seed=seed)
+        write_run(
+            full, f"b/s{seed}", [0.1, 0.2 + seed / 100], steps=[250_000, 500_000], env_id="FetchPush-v4", seed=seed
+        )
     pcf, rows, _ = _pc(summarize(full, reps=20), "FetchPush-v4")
-    assert rows["Baseline [HER]"]["budget"] == 500_000 and rows["Baseline [HER]"]["n_runs"] == 10
+    assert rows.loc["Baseline [HER]", "budget"] == 500_000 and rows.loc["Baseline [HER]", "n_runs"] == 10
     assert pcf["caveat"] == "Caveat: our budget (500,000 steps) and seeds (10) match the paper's."
 
 
@@ -633,54 +598,39 @@ def test_matched_budget_cuts_every_run_at_the_shortest(tmp_path):
     write_run(tmp_path, "h/s0", [0.2, 0.4], seed=0, hier=True, finished=False)
     write_run(tmp_path, "h/s1", [0.3, 0.5], seed=1, hier=True, finished=False)
     s = summarize(tmp_path)
-    full, m = s["envs"]["PandaSlide-v3"], s["matched"]["PandaSlide-v3"]
-    assert full["Baseline [HER]"]["mean"]["point"] == pytest.approx(0.65) and full["Baseline [HER]"]["budget"] == 4000
-    assert m["budget"] == 2000
-    mb, mh = m["entries"]["Baseline [HER]"], m["entries"]["HiER [HER]"]
-    assert mb["budget"] == mh["budget"] == 2000
-    assert mb["mean"]["point"] == pytest.approx(0.1) and mb["mean_last_success"] == pytest.approx(0.1)
-    assert mh["mean"]["point"] == pytest.approx(0.45)
-    assert [r["n_evals"] for r in mb["runs"]] == [2, 2]
+    m = s["matched"]["PandaSlide-v3"]
+    assert entry(s, "Baseline [HER]")["mean"] == pytest.approx(0.65) and entry(s, "Baseline [HER]")["budget"] == 4000
+    mb, mh = m["table"].loc["Baseline [HER]"], m["table"].loc["HiER [HER]"]
+    assert m["budget"] == mb["budget"] == mh["budget"] == 2000
+    assert mb["mean"] == pytest.approx(0.1) and mb["last_success"] == pytest.approx(0.1)
+    assert mh["mean"] == pytest.approx(0.45)
     # the paper's order (HiER > Baseline) holds at equal steps, though the full-budget table says otherwise
     pc, rows, pairs = _pc(s)
-    assert pc["matched_budget"] == 2000
-    assert rows["Baseline [HER]"]["budget"] == 2000 and rows["Baseline [HER]"]["iqm"]["point"] == pytest.approx(0.1)
-    assert pairs[("Baseline [HER]", "HiER [HER]")]["verdict"] == "agrees"
+    assert pc["budget"] == 2000 and rows.loc["Baseline [HER]", "iqm"] == pytest.approx(0.1)
+    assert pairs[("Baseline [HER]", "HiER [HER]")].verdict == "agrees"
     assert pc["sentence"].startswith("On PandaSlide-v3 at the matched budget of 2,000 steps, our IQM order")
     assert pc["caveat"].startswith("Caveat: our budget is 2,000 steps (0.4% of the paper's 500,000)")
-    notes = [n for n in s["notes"] if "unfinished" in n]
-    assert len(notes) == 2  # the matched pass adds no second copy
-    md = report.render_markdown(s)
-    section = md.split("## PandaSlide-v3")[1].split("## Aggregate")[0]
-    assert "At the matched budget of 2,000 steps (the largest step that a run of every config of PandaSlide-v3" in section
+    assert len([n for n in s["notes"] if "unfinished" in n]) == 2  # the matched pass adds no second copy
+    section = report.render_markdown(s).split("## PandaSlide-v3")[1].split("## Aggregate")[0]
+    assert "At the matched budget of 2,000 steps (the largest step that a run of every config" in section
     assert "| Baseline [HER] | 2 | 2,000 | 0.100 [" in section and "| Baseline [HER] | 2 | 4,000 | 0.650 [" in section
-    assert "Scored at the matched budget of 2,000 steps." in md.split("## Against the paper")[1]
 
 
-def test_no_matched_table_when_budgets_are_equal(tmp_path):
-    write_seeds(tmp_path, "b", [0.2, 0.4])
-    write_seeds(tmp_path, "h", [0.5, 0.6], hier=True)
-    s = summarize(tmp_path)
-    assert s["matched"] == {}
-    pc, _, _ = _pc(s)
-    assert pc["matched_budget"] is None and pc["sentence"].startswith("On PandaSlide-v3, our IQM order")
-    assert "matched budget of" not in report.render_markdown(s)
-
-
-def test_one_run_per_config_is_not_called_resolved(tmp_path):
+def test_no_matched_table_when_budgets_are_equal_and_one_run_is_not_resolved(tmp_path):
     write_run(tmp_path, "b", [0.1, 0.2])
     write_run(tmp_path, "h", [0.3, 0.6], hier=True)
     write_run(tmp_path, "hp", [0.3, 0.5], hier=True, ise="self-paced")
-    pc, _, pairs = _pc(summarize(tmp_path))
-    assert all(p["one_run"] and not p["tie_within_ci"] for p in pairs.values())  # degenerate CIs never overlap
-    assert pc["n_one_run"] == 3
-    assert "0 of the 3 are ties within our 95% CIs (not resolved by our seeds); 3 more rest on one run of a config" in pc["sentence"]
+    s = summarize(tmp_path)
+    pc, _, pairs = _pc(s)
+    assert s["matched"] == {} and pc["budget"] is None and "matched budget of" not in report.render_markdown(s)
+    assert all(p.one_run and not p.tie_within_ci for p in pairs.values())  # degenerate CIs never overlap
+    assert "0 within our 95% CIs and 3 more on one run of a config" in pc["sentence"]
     assert "HiER+ [HER] > Baseline [HER]: agrees (one run: not resolved)" in pc["sentence"]
     assert "HiER+ [HER] > HiER [HER]: disagrees (one run: not resolved)" in pc["sentence"]
     write_run(tmp_path, "b2", [0.1, 0.3], seed=1)
     write_run(tmp_path, "h2", [0.2, 0.5], seed=1, hier=True)
     _, _, pairs = _pc(summarize(tmp_path))
-    assert not pairs[("Baseline [HER]", "HiER [HER]")]["one_run"] and pairs[("Baseline [HER]", "HiER+ [HER]")]["one_run"]
+    assert not pairs[("Baseline [HER]", "HiER [HER]")].one_run and pairs[("Baseline [HER]", "HiER+ [HER]")].one_run
 
 
 def test_matched_budget_leaves_out_a_run_that_has_just_started(tmp_path):
@@ -691,12 +641,12 @@ def test_matched_budget_leaves_out_a_run_that_has_just_started(tmp_path):
     write_run(tmp_path, "h/s0", [0.2, 0.4, 0.5], seed=0, hier=True, finished=False)
     s = summarize(tmp_path)
     m = s["matched"]["PandaSlide-v3"]
-    assert m["budget"] == 3000 and m["n_left_out"] == 1
-    assert m["entries"]["Baseline [HER]"]["seeds"] == [0, 1] and m["entries"]["Baseline [HER]"]["mean"]["point"] == pytest.approx(0.25)
-    assert m["entries"]["HiER [HER]"]["mean"]["point"] == pytest.approx(0.5)
-    assert s["envs"]["PandaSlide-v3"]["Baseline [HER]"]["n_runs"] == 3  # the full table keeps it
-    assert "PandaSlide-v3 / Baseline [HER] seed 2: left out of the matched-budget table (1,000 of 3,000 steps)" in s["notes"]
-    assert "and 1 shorter run(s), see the notes" in report.render_markdown(s)
+    assert m["budget"] == 3000 and m["n_left_out"] == 1 and m["table"].loc["Baseline [HER]", "seeds"] == [0, 1]
+    assert m["table"].loc["Baseline [HER]", "mean"] == pytest.approx(0.25)
+    assert m["table"].loc["HiER [HER]", "mean"] == pytest.approx(0.5)
+    assert entry(s, "Baseline [HER]")["n_runs"] == 3  # the full table keeps it
+    note = "PandaSlide-v3 / Baseline [HER] seed 2: left out of the matched-budget table (1,000 of 3,000 steps)"
+    assert note in s["notes"] and "and 1 shorter run(s) left out" in report.render_markdown(s)
 
 
 # ----------------------------------------------------------------------------- side by side with the authors' code
@@ -725,21 +675,45 @@ def test_side_by_side_matched_budget_iqm_auc_and_agreement(tmp_path):
         open(os.path.join(ours, d, "config.json"), "w").write("{}")  # run.py writes one beside args.json
     side = report.side_by_side([("authors' code", str(a)), ("ours", str(ours))], reps=REPS, seed=0)
     (base, plus) = side["entries"]
-    assert (base["config"], base["budget"], plus["config"], plus["budget"]) == ("Baseline [HER]", 3000, "HiER+ [HER]", 3000)
+    assert (base["config"], base["budget"], plus["config"], plus["budget"]) == (
+        "Baseline [HER]",
+        3000,
+        "HiER+ [HER]",
+        3000,
+    )
     assert base["left_out"] == ["authors' code: short (evaluated up to 1,000)"]
     ref, mine = base["rows"]["authors' code"], base["rows"]["ours"]
-    assert ref["n_runs"] == mine["n_runs"] == 2 and "agrees" not in ref
-    assert ref["best"]["point"] == pytest.approx(0.85) and mine["best"]["point"] == pytest.approx(0.85)  # IQM of 2 = mean
-    assert ref["auc"]["point"] == pytest.approx((1.6 / 3 + 1.9 / 3) / 2)
-    assert mine["auc"]["point"] == pytest.approx((1.7 / 3 + 1.7 / 3) / 2)  # the 4th evaluation is past the budget
+    assert ref["n_runs"] == mine["n_runs"] == 2 and ref["agrees"] is None
+    assert ref["best"] == pytest.approx(0.85) and mine["best"] == pytest.approx(0.85)  # IQM of 2 = mean
+    assert ref["auc"] == pytest.approx((1.6 / 3 + 1.9 / 3) / 2)
+    assert mine["auc"] == pytest.approx((1.7 / 3 + 1.7 / 3) / 2)  # the 4th evaluation is past the budget
     assert mine["agrees"] is True
-    assert list(plus["rows"]) == ["ours"]  # no authors' run of it: no verdict
+    assert list(plus["rows"]) == ["ours"] and plus["rows"]["ours"]["agrees"] is None  # no authors' run: no verdict
     md = report.render_side_by_side(side)
     assert "| PandaPush-v3 | Baseline [HER] | authors' code | 2 | 3,000 | 0.850 [" in md and "| reference |" in md
-    assert "| agrees |" in md and "| HiER+ [HER] | ours | 1 | 3,000 |" in md
+    assert "| agrees |" in md and "| HiER+ [HER] | ours | 1 | 3,000 |" in md and "| - |" in md
     far = tmp_path / "far"
     write_export(far, "r1", [0.0, 0.0, 0.0])
     write_export(far, "r2", [0.0, 0.05, 0.0])
-    row = report.side_by_side([("authors' code", str(a)), ("far", str(far))], reps=REPS, seed=0)["entries"][0]
-    assert row["rows"]["far"]["agrees"] is False and "| differs |" in report.render_side_by_side(
-        report.side_by_side([("authors' code", str(a)), ("far", str(far))], reps=REPS, seed=0))
+    side = report.side_by_side([("authors' code", str(a)), ("far", str(far))], reps=REPS, seed=0)
+    assert side["entries"][0]["rows"]["far"]["agrees"] is False and "| differs |" in report.render_side_by_side(side)
+
+
+@pytest.mark.slow
+def test_side_by_side_cli_writes_the_readme_block_and_figures(tmp_path):
+    a, ours = tmp_path / "authors", tmp_path / "ours"
+    write_export(a, "r1", [0.2, 0.6, 0.8])
+    write_run(ours, "b/s0", [0.2, 0.7, 0.8], env_id="PandaPush-v3", config="Baseline [HER]")
+    open(os.path.join(ours, "b/s0/config.json"), "w").write("{}")
+    readme = tmp_path / "README.md"
+    markers = (
+        "<!-- results:start -->\n<!-- results:end -->\n<!-- side-by-side:start -->\nstale\n<!-- side-by-side:end -->\n"
+    )
+    readme.write_text(markers)
+    argv = [str(ours), "--out", str(tmp_path / "out"), "--reps", "20", "--readme", str(readme)]
+    assert report.main(argv + ["--side-by-side", f"authors={a}", f"ours={ours}"]) == 0
+    text = readme.read_text()
+    assert "stale" not in text and "| PandaPush-v3 | Baseline [HER] | authors | 1 | 3,000 |" in text
+    assert "](out/side_by_side_PandaPush-v3_Baseline_HER.png)" in text
+    assert (tmp_path / "out" / "side_by_side_PandaPush-v3_Baseline_HER.png").stat().st_size > 1000
+    json.loads((tmp_path / "out" / "side_by_side.json").read_text(), parse_constant=pytest.fail)

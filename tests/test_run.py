@@ -1,4 +1,5 @@
 """benchmarks/run.py: config labels, presets, commands, resume logic and the worker pool (on fake scripts)."""
+
 import json
 import os
 import shlex
@@ -46,38 +47,44 @@ def test_all16_is_the_paper_table():
     assert len({run.parse_config(c).slug for c in run.ALL16}) == 16
 
 
-@pytest.mark.parametrize("label,canonical", [
-    ("hier+ [per & her]", "HiER+ [HER & PER]"),
-    ("  HiER+[HER&PER] ", "HiER+ [HER & PER]"),
-    ("BASELINE [her, per]", "Baseline [HER & PER]"),
-    ("HiER [lambda=predefined]", "HiER"),
-    ("HiER [lambda=fix -20]", "HiER [lambda=fix]"),
-    ("HiER [lambda=FIX -30.0]", "HiER [lambda=fix -30]"),
-    ("HiER+ [HER] [xi=fix 0.5]", "HiER+ [HER]"),
-    ("HiER+ [HER] [xi=fix]", "HiER+ [HER]"),
-    ("HiER+ [HER & PER] [xi=fix 0.5]", "HiER+ [HER & PER] [xi=fix]"),
-    ("HiER+ [HER & PER] [xi=prioritized]", "HiER+ [HER & PER]"),
-    ("HiER+ [HER] [ise=self-paced]", "HiER+ [HER]"),
-    ("HiER [hier-ama-m=0] [lambda=ama]", "HiER [lambda=ama, hier-ama-m=0]"),
-    ("HiER+ [HER] [ise=control, xi=fix 0.25, lambda=ama]", "HiER+ [HER] [lambda=ama, xi=fix 0.25, ise=control]"),
-])
+@pytest.mark.parametrize(
+    "label,canonical",
+    [
+        ("hier+ [per & her]", "HiER+ [HER & PER]"),
+        ("  HiER+[HER&PER] ", "HiER+ [HER & PER]"),
+        ("BASELINE [her, per]", "Baseline [HER & PER]"),
+        ("HiER [lambda=predefined]", "HiER"),
+        ("HiER [lambda=fix -20]", "HiER [lambda=fix]"),
+        ("HiER [lambda=FIX -30.0]", "HiER [lambda=fix -30]"),
+        ("HiER+ [HER] [xi=fix 0.5]", "HiER+ [HER]"),
+        ("HiER+ [HER] [xi=fix]", "HiER+ [HER]"),
+        ("HiER+ [HER & PER] [xi=fix 0.5]", "HiER+ [HER & PER] [xi=fix]"),
+        ("HiER+ [HER & PER] [xi=prioritized]", "HiER+ [HER & PER]"),
+        ("HiER+ [HER] [ise=self-paced]", "HiER+ [HER]"),
+        ("HiER [hier-ama-m=0] [lambda=ama]", "HiER [lambda=ama, hier-ama-m=0]"),
+        ("HiER+ [HER] [ise=control, xi=fix 0.25, lambda=ama]", "HiER+ [HER] [lambda=ama, xi=fix 0.25, ise=control]"),
+    ],
+)
 def test_labels_are_canonicalised(label, canonical):
     cfg = run.parse_config(label)
     assert cfg.label == canonical
     assert run.parse_config(canonical) == cfg
 
 
-@pytest.mark.parametrize("label,tail", [
-    ("HiER [lambda=ama]", "--hier-lambda-mode ama"),
-    ("HiER [lambda=ama, hier-ama-m=0]", "--hier-lambda-mode ama --hier-ama-m 0"),
-    ("HiER [lambda=fix]", "--hier-lambda-mode fix"),
-    ("HiER [lambda=fix -30]", "--hier-lambda-mode fix --hier-lambda-fix=-30"),
-    ("HiER+ [HER] [xi=fix 0.25]", "--hier-xi-mode fix --hier-xi 0.25"),
-    ("HiER+ [HER] [xi=prioritized]", "--hier-xi-mode prioritized"),
-    ("HiER [HER & PER] [xi=fix]", "--hier-xi-mode fix"),
-    ("HiER [autotune=true]", "--autotune"),
-    ("HiER [her-strategy=future, her-k=8]", "--her-k 8 --her-strategy future"),
-])
+@pytest.mark.parametrize(
+    "label,tail",
+    [
+        ("HiER [lambda=ama]", "--hier-lambda-mode ama"),
+        ("HiER [lambda=ama, hier-ama-m=0]", "--hier-lambda-mode ama --hier-ama-m 0"),
+        ("HiER [lambda=fix]", "--hier-lambda-mode fix"),
+        ("HiER [lambda=fix -30]", "--hier-lambda-mode fix --hier-lambda-fix=-30"),
+        ("HiER+ [HER] [xi=fix 0.25]", "--hier-xi-mode fix --hier-xi 0.25"),
+        ("HiER+ [HER] [xi=prioritized]", "--hier-xi-mode prioritized"),
+        ("HiER [HER & PER] [xi=fix]", "--hier-xi-mode fix"),
+        ("HiER [autotune=true]", "--autotune"),
+        ("HiER [her-strategy=future, her-k=8]", "--her-k 8 --her-strategy future"),
+    ],
+)
 def test_ablation_labels(label, tail):
     flags = run.parse_config(label).flags
     assert flags[5:] == tail.split()
@@ -91,13 +98,36 @@ def test_ise_option_sets_the_mode():
     assert run.parse_config("HiER+ [HER] [xi=fix 0.25]").slug == "hierplus_her_xi-fix-0.25"
 
 
-@pytest.mark.parametrize("label", [
-    "Foo", "HiER++", "HiER [HER", "Baseline []", "Baseline [HER & HER]", "Baseline [HER] [PER]", "Baseline [DQN]",
-    "Baseline [lambda=ama]", "ISE [xi=fix]", "HiER [ise=control]", "Baseline [ise=control]", "ISE [ise=bogus]",
-    "HiER [lambda=ama -5]", "HiER [lambda=bogus]", "HiER [xi=fix 2]", "HiER [xi=fix abc]", "HiER [HER, lambda=ama]",
-    "HiER [lambda=ama] [lambda=fix]", "HiER [her=1]", "HiER [no-her=true]", "HiER [env-id=X]", "HiER [seed=3]",
-    "HiER [Bad_Key=1]", "HiER [hier-ama-m=]", "HiER [hier-ama-m=1 2]",
-])
+@pytest.mark.parametrize(
+    "label",
+    [
+        "Foo",
+        "HiER++",
+        "HiER [HER",
+        "Baseline []",
+        "Baseline [HER & HER]",
+        "Baseline [HER] [PER]",
+        "Baseline [DQN]",
+        "Baseline [lambda=ama]",
+        "ISE [xi=fix]",
+        "HiER [ise=control]",
+        "Baseline [ise=control]",
+        "ISE [ise=bogus]",
+        "HiER [lambda=ama -5]",
+        "HiER [lambda=bogus]",
+        "HiER [xi=fix 2]",
+        "HiER [xi=fix abc]",
+        "HiER [HER, lambda=ama]",
+        "HiER [lambda=ama] [lambda=fix]",
+        "HiER [her=1]",
+        "HiER [no-her=true]",
+        "HiER [env-id=X]",
+        "HiER [seed=3]",
+        "HiER [Bad_Key=1]",
+        "HiER [hier-ama-m=]",
+        "HiER [hier-ama-m=1 2]",
+    ],
+)
 def test_bad_labels_are_rejected(label):
     with pytest.raises(ValueError):
         run.parse_config(label)
@@ -110,8 +140,17 @@ def test_every_preset_label_parses_and_slugs_are_safe():
             assert slug and all(ch.isalnum() or ch in "._-" for ch in slug), slug
 
 
-PRESET_COUNTS = {"table3": 90, "table4": 480, "table6": 120, "table7": 80, "table8": 160, "table9": 120,
-                 "fig13-14": 40, "fig15": 40, "smoke": 2}
+PRESET_COUNTS = {
+    "table3": 90,
+    "table4": 480,
+    "table6": 120,
+    "table7": 80,
+    "table8": 160,
+    "table9": 120,
+    "fig13-14": 40,
+    "fig15": 40,
+    "smoke": 2,
+}
 
 
 @pytest.mark.parametrize("name", sorted(PRESET_COUNTS))
@@ -140,7 +179,8 @@ def test_preset_contents(tmp_path):
     assert [c.label for c in t9] == ["Baseline", "HiER+"] and not any(c.her or c.per for c in t9)
     t8 = {run.parse_config(c) for c in pre["table8"]["configs"]}
     assert {(c.her, c.hier, c.flags[4]) for c in t8} == {
-        (her, hier, m) for her in (False, True) for hier in (False, True) for m in run.ISE_MODES}
+        (her, hier, m) for her in (False, True) for hier in (False, True) for m in run.ISE_MODES
+    }
     assert not any(c.per for c in t8)
     smoke = run.grid_from_args(run.parse_args(["--preset", "smoke", "--results", str(tmp_path)])[1])
     assert {r.env_id for r in smoke} == {"PandaPush-v3"} and {r.seed for r in smoke} == {1}
@@ -148,8 +188,21 @@ def test_preset_contents(tmp_path):
 
 
 def test_cli_overrides_the_preset_and_orders_seed_major(tmp_path):
-    _, args = run.parse_args(["--preset", "table4", "--results", str(tmp_path), "--seeds", "3", "4",
-                              "--total-timesteps", "5e3", "--env-ids", "PandaSlide-v3"])
+    _, args = run.parse_args(
+        [
+            "--preset",
+            "table4",
+            "--results",
+            str(tmp_path),
+            "--seeds",
+            "3",
+            "4",
+            "--total-timesteps",
+            "5e3",
+            "--env-ids",
+            "PandaSlide-v3",
+        ]
+    )
     runs = run.grid_from_args(args)
     assert len(runs) == 32
     assert [r.seed for r in runs] == [3] * 16 + [4] * 16
@@ -164,20 +217,70 @@ def test_extra_may_not_set_runner_flags(tmp_path):
 
 def test_print_commands_parse_back_to_the_argv(tmp_path, capsys):
     results = tmp_path / "res"
-    rc = run.main(["--env-ids", "PandaSlide-v3", "--configs", "HiER+ [HER]", "Baseline", "--seeds", "7",
-                   "--total-timesteps", "3000", "--eval-freq", "1000", "--eval-episodes", "5",
-                   "--checkpoint-freq", "1000", "--results", str(results), "--python", "/usr/bin/python3",
-                   "--extra", "--learning-starts 500 --buffer-size '100 000'", "--print-commands"])
+    rc = run.main(
+        [
+            "--env-ids",
+            "PandaSlide-v3",
+            "--configs",
+            "HiER+ [HER]",
+            "Baseline",
+            "--seeds",
+            "7",
+            "--total-timesteps",
+            "3000",
+            "--eval-freq",
+            "1000",
+            "--eval-episodes",
+            "5",
+            "--checkpoint-freq",
+            "1000",
+            "--results",
+            str(results),
+            "--python",
+            "/usr/bin/python3",
+            "--extra",
+            "--learning-starts 500 --buffer-size '100 000'",
+            "--print-commands",
+        ]
+    )
     assert rc == 0
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 2
     name = "sac_hier__PandaSlide-v3__hierplus_her__s7"
     assert shlex.split(lines[0]) == [
-        "env", "OMP_NUM_THREADS=1", "MKL_NUM_THREADS=1", "/usr/bin/python3", os.path.join(ROOT, "sac_hier.py"),
-        "--env-id", "PandaSlide-v3", "--seed", "7", "--total-timesteps", "3000", "--eval-freq", "1000",
-        "--eval-episodes", "5", "--her", "--no-per", "--hier", "--ise", "self-paced", "--checkpoint-freq", "1000",
-        "--runs-dir", str(results), "--run-name", name, "--threads", "1",
-        "--learning-starts", "500", "--buffer-size", "100 000"]
+        "env",
+        "OMP_NUM_THREADS=1",
+        "MKL_NUM_THREADS=1",
+        "/usr/bin/python3",
+        os.path.join(ROOT, "sac_hier.py"),
+        "--env-id",
+        "PandaSlide-v3",
+        "--seed",
+        "7",
+        "--total-timesteps",
+        "3000",
+        "--eval-freq",
+        "1000",
+        "--eval-episodes",
+        "5",
+        "--her",
+        "--no-per",
+        "--hier",
+        "--ise",
+        "self-paced",
+        "--checkpoint-freq",
+        "1000",
+        "--runs-dir",
+        str(results),
+        "--run-name",
+        name,
+        "--threads",
+        "1",
+        "--learning-starts",
+        "500",
+        "--buffer-size",
+        "100 000",
+    ]
     assert shlex.split(lines[1])[15:19] == ["--no-her", "--no-per", "--no-hier", "--ise"]
     saved = json.load(open(results / name / "config.json"))
     assert saved["config"] == "HiER+ [HER]" and saved["script"] == "sac_hier.py" and saved["seed"] == 7
@@ -187,10 +290,32 @@ def test_print_commands_parse_back_to_the_argv(tmp_path, capsys):
     (results / name / "summary.json").write_text("{}")
     other = results / "sac_hier__PandaSlide-v3__baseline__s7"
     (other / "checkpoint.pt").write_text("x")
-    run.main(["--env-ids", "PandaSlide-v3", "--configs", "HiER+ [HER]", "Baseline", "--seeds", "7",
-              "--total-timesteps", "3000", "--eval-freq", "1000", "--eval-episodes", "5", "--checkpoint-freq",
-              "1000", "--results", str(results), "--python", "/usr/bin/python3",
-              "--extra", "--learning-starts 500 --buffer-size '100 000'", "--print-commands"])
+    run.main(
+        [
+            "--env-ids",
+            "PandaSlide-v3",
+            "--configs",
+            "HiER+ [HER]",
+            "Baseline",
+            "--seeds",
+            "7",
+            "--total-timesteps",
+            "3000",
+            "--eval-freq",
+            "1000",
+            "--eval-episodes",
+            "5",
+            "--checkpoint-freq",
+            "1000",
+            "--results",
+            str(results),
+            "--python",
+            "/usr/bin/python3",
+            "--extra",
+            "--learning-starts 500 --buffer-size '100 000'",
+            "--print-commands",
+        ]
+    )
     captured = capsys.readouterr()
     lines = captured.out.splitlines()
     assert len(lines) == 1 and shlex.split(lines[0])[-2:] == ["--resume", str(other / "checkpoint.pt")]
@@ -208,8 +333,19 @@ def test_relative_results_become_absolute(tmp_path, capsys, monkeypatch):
 
 
 def test_skip_resume_fresh_states(tmp_path, capsys):
-    argv = ["--env-ids", "PandaPush-v3", "--configs", "Baseline", "--seeds", "1", "2", "3", "4",
-            "--results", str(tmp_path)]
+    argv = [
+        "--env-ids",
+        "PandaPush-v3",
+        "--configs",
+        "Baseline",
+        "--seeds",
+        "1",
+        "2",
+        "3",
+        "4",
+        "--results",
+        str(tmp_path),
+    ]
     runs = run.grid_from_args(run.parse_args(argv)[1])
     done, resume, partial, untouched = runs
     os.makedirs(done.run_dir)
@@ -254,16 +390,42 @@ def test_worker_pool_on_fake_scripts(tmp_path, capsys):
     (tmp_path / "good.py").write_text(FAKE)
     (tmp_path / "bad.py").write_text(FAIL)
     results = tmp_path / "res"
-    argv = ["--scripts", "good.py", "bad.py", "--script-dir", str(tmp_path), "--env-ids", "E-v0",
-            "--configs", "Baseline [HER]", "HiER+ [HER]", "--seeds", "1", "2", "--total-timesteps", "100",
-            "--eval-freq", "100", "--eval-episodes", "1", "--workers", "2", "--results", str(results)]
+    argv = [
+        "--scripts",
+        "good.py",
+        "bad.py",
+        "--script-dir",
+        str(tmp_path),
+        "--env-ids",
+        "E-v0",
+        "--configs",
+        "Baseline [HER]",
+        "HiER+ [HER]",
+        "--seeds",
+        "1",
+        "2",
+        "--total-timesteps",
+        "100",
+        "--eval-freq",
+        "100",
+        "--eval-episodes",
+        "1",
+        "--workers",
+        "2",
+        "--results",
+        str(results),
+    ]
     t0 = time.time()
     assert run.main(argv) == 1
     assert time.time() - t0 < 20
     out = capsys.readouterr().out
     good = sorted(p.name for p in results.iterdir() if p.name.startswith("good__"))
-    assert good == ["good__E-v0__baseline_her__s1", "good__E-v0__baseline_her__s2",
-                    "good__E-v0__hierplus_her__s1", "good__E-v0__hierplus_her__s2"]
+    assert good == [
+        "good__E-v0__baseline_her__s1",
+        "good__E-v0__baseline_her__s2",
+        "good__E-v0__hierplus_her__s1",
+        "good__E-v0__hierplus_her__s2",
+    ]
     for name in good:
         summary = json.load(open(results / name / "summary.json"))
         assert summary["omp"] == "1" and summary["mkl"] == "1"
@@ -297,15 +459,41 @@ def test_worker_pool_on_fake_scripts(tmp_path, capsys):
 
 def test_exit_zero_without_summary_is_a_failure(tmp_path, capsys):
     (tmp_path / "nosummary.py").write_text("print('ok')\n")
-    rc = run.main(["--scripts", "nosummary.py", "--script-dir", str(tmp_path), "--env-ids", "E-v0",
-                   "--configs", "Baseline", "--seeds", "1", "--results", str(tmp_path / "res")])
+    rc = run.main(
+        [
+            "--scripts",
+            "nosummary.py",
+            "--script-dir",
+            str(tmp_path),
+            "--env-ids",
+            "E-v0",
+            "--configs",
+            "Baseline",
+            "--seeds",
+            "1",
+            "--results",
+            str(tmp_path / "res"),
+        ]
+    )
     assert rc == 1 and "no summary.json" in capsys.readouterr().out
 
 
 def test_missing_script_is_an_error(tmp_path):
     with pytest.raises(SystemExit):
-        run.main(["--scripts", "nope.py", "--script-dir", str(tmp_path), "--env-ids", "E-v0", "--configs",
-                  "Baseline", "--results", str(tmp_path / "res")])
+        run.main(
+            [
+                "--scripts",
+                "nope.py",
+                "--script-dir",
+                str(tmp_path),
+                "--env-ids",
+                "E-v0",
+                "--configs",
+                "Baseline",
+                "--results",
+                str(tmp_path / "res"),
+            ]
+        )
 
 
 SLOW = textwrap.dedent("""
@@ -324,9 +512,28 @@ SLOW = textwrap.dedent("""
 def test_ctrl_c_terminates_children_which_checkpoint(tmp_path):
     (tmp_path / "slow.py").write_text(SLOW)
     results = tmp_path / "res"
-    cmd = [sys.executable, os.path.join(ROOT, "benchmarks", "run.py"), "--scripts", "slow.py", "--script-dir",
-           str(tmp_path), "--env-ids", "E-v0", "--configs", "Baseline", "HiER", "ISE", "--seeds", "1",
-           "--workers", "2", "--results", str(results), "--term-timeout", "10"]
+    cmd = [
+        sys.executable,
+        os.path.join(ROOT, "benchmarks", "run.py"),
+        "--scripts",
+        "slow.py",
+        "--script-dir",
+        str(tmp_path),
+        "--env-ids",
+        "E-v0",
+        "--configs",
+        "Baseline",
+        "HiER",
+        "ISE",
+        "--seeds",
+        "1",
+        "--workers",
+        "2",
+        "--results",
+        str(results),
+        "--term-timeout",
+        "10",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     started = [results / f"slow__E-v0__{c}__s1" / "started" for c in ("baseline", "hier")]
     deadline = time.time() + 60  # generous: the machine may be loaded by other runs

@@ -22,7 +22,9 @@ Everything the training scripts store or sample lives here:
 
 The module knows nothing about gymnasium or torch: environment knowledge (reward and
 termination of relabelled goals) is passed in as vectorised functions, and random
-numbers always come from an ``np.random.Generator`` owned by the caller.
+numbers always come from an ``np.random.Generator`` owned by the caller. Each component
+checks its own parameters; the errors name the training scripts' flags (``--per-alpha``,
+``--hier-xi``, ...: the HighlightBuffer's parameters are the ``--hier-*`` flags).
 """
 
 from __future__ import annotations
@@ -41,9 +43,13 @@ XI_MODES = ("fix", "prioritized")
 FIELDS = ("obs", "act", "rew", "next_obs", "term")  # storage arrays of a ReplayBuffer
 
 
+def _check(ok: bool, msg: str) -> None:
+    if not ok:
+        raise ValueError(msg)
+
+
 def _check_choice(name: str, value: str, allowed: tuple) -> None:
-    if value not in allowed:
-        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+    _check(value in allowed, f"{name} must be one of {allowed}, got {value!r}")
 
 
 def profile(frac: float, kind: str = "linear") -> float:
@@ -235,6 +241,8 @@ class PrioritizedReplayBuffer(ReplayBuffer):
     def __init__(self, capacity: int, obs_dim: int, act_dim: int, alpha: float = 0.6,
                  eps: float = 1e-6):
         super().__init__(capacity, obs_dim, act_dim)
+        _check(0.0 <= alpha <= 1.0, f"--per-alpha must be in [0, 1], got {alpha}")
+        _check(eps > 0.0, f"--per-eps must be > 0, got {eps}")
         self.alpha, self.eps = float(alpha), float(eps)
         self.tree = SumTree(self.capacity)
         self.max_priority = 1.0  # new transitions get the largest priority seen so far
@@ -316,8 +324,6 @@ class Episode:
         only an episode that ended by the time limit (``truncated``), not a terminated (successful) one; and
         only if the achieved goal moved more than ``min_move`` in the x-y plane between the observations of
         the first and the last step (as the authors compare them; ``min_move`` 0: no state check)."""
-        if min_move < 0:
-            raise ValueError(f"min_move must be >= 0, got {min_move}")
         if self.n == 0 or (only_truncated and not truncated):
             return False
         xy = self.achieved_goal[[0, self.n - 1], :2]
@@ -383,23 +389,25 @@ class HighlightBuffer(ReplayBuffer):
                  lambda_mode: str = "predefined", lambda_fix: float = -20.0,
                  lambda_start: float = -50.0, lambda_end: float = -10.0,
                  lambda_z_sat: float = 0.8, lambda_profile: str = "linear",
-                 ama_lambda0: float = -50.0, ama_lambda_max: float = -10.0, ama_M: float = 10.0,
+                 ama_lambda0: float = -50.0, ama_lambda_max: float = -10.0, ama_m: float = 10.0,
                  ama_w: int = 20, xi_mode: str = "fix", xi: float = 0.5, xi_alpha: float = 0.95,
                  xi_min: float = 0.1, xi_max: float = 0.9):
         super().__init__(capacity, obs_dim, act_dim)
-        _check_choice("lambda_mode", lambda_mode, LAMBDA_MODES)
-        _check_choice("lambda_profile", lambda_profile, PROFILES)
-        _check_choice("xi_mode", xi_mode, XI_MODES)
-        if not 0.0 <= xi <= 1.0:
-            raise ValueError(f"xi must be in [0, 1], got {xi}")
-        if not 0.0 <= xi_min <= xi_max <= 1.0:
-            raise ValueError(f"need 0 <= xi_min <= xi_max <= 1, got {xi_min}, {xi_max}")
+        _check_choice("--hier-lambda-mode", lambda_mode, LAMBDA_MODES)
+        _check_choice("--hier-lambda-profile", lambda_profile, PROFILES)
+        _check_choice("--hier-xi-mode", xi_mode, XI_MODES)
+        for flag, value in (("--hier-xi", xi), ("--hier-xi-alpha", xi_alpha), ("--hier-xi-min", xi_min),
+                            ("--hier-xi-max", xi_max)):
+            _check(0.0 <= value <= 1.0, f"{flag} must be in [0, 1], got {value}")
+        _check(xi_min <= xi_max, f"--hier-xi-min must be <= --hier-xi-max, got {xi_min} > {xi_max}")
+        _check(0.0 < lambda_z_sat <= 1.0, f"--hier-lambda-z-sat must be in (0, 1], got {lambda_z_sat}")
+        _check(ama_w >= 1, f"--hier-ama-w must be >= 1, got {ama_w}")
         self.total_timesteps = int(total_timesteps)
         self.lambda_mode, self.lambda_fix = lambda_mode, float(lambda_fix)
         self.lambda_start, self.lambda_end = float(lambda_start), float(lambda_end)
         self.lambda_z_sat, self.lambda_profile = float(lambda_z_sat), lambda_profile
         self.ama_lambda0, self.ama_lambda_max = float(ama_lambda0), float(ama_lambda_max)
-        self.ama_M = float(ama_M)
+        self.ama_m = float(ama_m)
         self.returns = Window(ama_w)  # R_{j-1}, ..., R_{j-w} of the previous training episodes
         self.xi_mode, self.xi_alpha = xi_mode, float(xi_alpha)
         self.xi_min, self.xi_max = float(xi_min), float(xi_max)
@@ -418,7 +426,7 @@ class HighlightBuffer(ReplayBuffer):
                 frac, self.lambda_profile)
         elif self.returns.full():
             # Eq. 3: ama lambda once j > w
-            self.lam = min(self.ama_lambda_max, self.ama_M + self.returns.mean())
+            self.lam = min(self.ama_lambda_max, self.ama_m + self.returns.mean())
         else:
             self.lam = self.ama_lambda0  # Eq. 3: lambda_0 while j <= w
         return self.lam
@@ -470,3 +478,13 @@ def sample_mixed(b_ser: ReplayBuffer, b_hier: HighlightBuffer | None, batch_size
         return d_ser, n_ser
     d_hier = b_hier.sample(n_hier, rng)
     return Batch(*(np.concatenate([a, b]) for a, b in zip(d_ser, d_hier))), n_ser
+
+
+def update_priorities(b_ser: ReplayBuffer, b_hier: HighlightBuffer | None, batch: Batch, n_ser: int,
+                      td_abs: np.ndarray) -> None:
+    """Alg. 1 lines 28-30 after an update on ``batch`` (B_ser rows first, then n - n_ser B_hier rows) with
+    per-row |TD| ``td_abs``: PER re-prioritises only the B_ser part; the prioritized xi follows Eq. 4."""
+    if isinstance(b_ser, PrioritizedReplayBuffer):
+        b_ser.update_priorities(batch.idx[:n_ser], td_abs[:n_ser])
+    if b_hier is not None and n_ser < len(td_abs):
+        b_hier.update_xi(float(td_abs[:n_ser].mean()) if n_ser else 0.0, float(td_abs[n_ser:].mean()))

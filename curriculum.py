@@ -20,17 +20,38 @@ This module holds everything of the project that knows about environments:
 from __future__ import annotations
 
 import math
+import os
+import sys
 from contextlib import contextmanager
 
 import gymnasium as gym
 import numpy as np
-from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
-from gymnasium_robotics.envs.maze.maps import GOAL as G
-from gymnasium_robotics.envs.maze.maps import RESET as R
-from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
-from panda_gym.envs.core import RobotTaskEnv
 
 from buffers import PROFILES, Window, profile
+
+
+@contextmanager
+def quiet():
+    """Silence what C extensions print to stdout / stderr inside the block (pybullet's build time and argv lines,
+    gymnasium-robotics' import notice); Python exceptions still propagate and are shown."""
+    sys.stdout.flush(), sys.stderr.flush()
+    saved, devnull = (os.dup(1), os.dup(2)), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1), os.dup2(devnull, 2)
+        yield
+    finally:
+        sys.stdout.flush(), sys.stderr.flush()
+        os.dup2(saved[0], 1), os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
+
+
+with quiet():  # importing them registers their envs (and prints)
+    from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
+    from gymnasium_robotics.envs.maze.maps import GOAL as G
+    from gymnasium_robotics.envs.maze.maps import RESET as R
+    from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
+    from panda_gym.envs.core import RobotTaskEnv
 
 ISE_MODES = ("none", "predefined", "self-paced", "control", "control-adaptive")
 DEFAULT_DELTA = {"self-paced": 0.05, "control": 0.01, "control-adaptive": 0.01}  # paper defaults of delta
@@ -48,14 +69,14 @@ class ISECurriculum:
     """The c schedule of E2H-ISE (Section IV-B). Call ``update`` once per finished training episode."""
 
     def __init__(self, mode: str, total_timesteps: int, *, z_sat=0.8, profile="linear", psi_low=0.2,
-                 psi_high=0.8, delta=None, w=20, psi=0.8, Delta=0.2, psi_max=0.9, eval_w=3):
+                 psi_high=0.8, delta=None, w=20, psi=0.8, psi_shift=0.2, psi_max=0.9, eval_w=3):
         _check(mode in ISE_MODES, f"--ise must be one of {ISE_MODES}, got {mode!r}")
         _check(int(total_timesteps) == total_timesteps and total_timesteps >= 1,
                f"--total-timesteps must be an integer >= 1, got {total_timesteps}")
         _check(0.0 < z_sat <= 1.0, f"--ise-z-sat must be in (0, 1], got {z_sat}")
         _check(profile in PROFILES, f"--ise-profile must be one of {PROFILES}, got {profile!r}")
         for flag, value in (("--ise-psi-low", psi_low), ("--ise-psi-high", psi_high), ("--ise-psi", psi),
-                            ("--ise-psi-shift", Delta), ("--ise-psi-max", psi_max)):
+                            ("--ise-psi-shift", psi_shift), ("--ise-psi-max", psi_max)):
             _check(0.0 <= value <= 1.0, f"{flag} must be in [0, 1], got {value}")
         _check(psi_low <= psi_high, f"--ise-psi-low ({psi_low}) must be <= --ise-psi-high ({psi_high})")
         delta = DEFAULT_DELTA.get(mode) if delta is None else delta  # None for modes that do not use it
@@ -66,7 +87,8 @@ class ISECurriculum:
         self.mode, self.total_timesteps = mode, int(total_timesteps)
         self.z_sat, self.profile = float(z_sat), profile
         self.psi_low, self.psi_high, self.delta = float(psi_low), float(psi_high), delta
-        self.w, self.psi, self.Delta, self.psi_max = int(w), float(psi), float(Delta), float(psi_max)
+        self.w, self.psi, self.psi_max = int(w), float(psi), float(psi_max)
+        self.psi_shift = float(psi_shift)  # Delta of Eq. 7
         self.c = 1.0 if mode == "none" else 0.0  # Alg. 1 line 1: c <- 0
         self.j = 0  # training episodes seen
         self.window = Window(self.w)  # P_train,w: the last w training successes
@@ -76,7 +98,7 @@ class ISECurriculum:
     def psi_j(self) -> float:
         """Target success rate of the control modes: psi (Eq. 6) or the adaptive psi_j (Eq. 7)."""
         if self.mode == "control-adaptive":
-            return min(self.psi_max, self.Delta + self.eval_window.mean())  # Eq. 7 (mean 0 before any eval)
+            return min(self.psi_max, self.psi_shift + self.eval_window.mean())  # Eq. 7 (mean 0 before any eval)
         return self.psi
 
     def update(self, success: bool, global_step: int) -> float:

@@ -3,21 +3,22 @@
 # Learning Agents", IEEE Access 2024. The training loop below is Algorithm 1 (HiER+), line by line.
 #   python td3_hier.py --env-id PandaSlide-v3 --hier --ise self-paced      # HiER+ [HER]
 import csv
+import importlib.util
 import json
 import os
 import random
 import signal
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Literal, Optional
 
 import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 import tyro
+from torch.utils.tensorboard import SummaryWriter
 
 import buffers
 import curriculum
@@ -27,167 +28,113 @@ ALGO = "td3"  # written into args.json and checkpoints
 
 @dataclass
 class Args:
-    exp_name: str = os.path.basename(__file__)[: -len(".py")]
-    """the name of this experiment"""
-    seed: int = 1
-    """seed of the experiment (python, numpy, torch, envs, action spaces)"""
-    torch_deterministic: bool = True
-    """if toggled, `torch.backends.cudnn.deterministic=True`"""
-    cuda: bool = False
-    """if toggled, train on the GPU when one is available"""
-    threads: int = 0
-    """torch CPU threads (0: the cores this process may use)"""
-    track: bool = False
-    """if toggled, this experiment will be tracked with Weights and Biases"""
-    wandb_project_name: str = "hier"
-    """the wandb's project name"""
-    wandb_entity: Optional[str] = None
-    """the entity (team) of wandb's project"""
-    capture_video: bool = False
-    """whether to capture videos of the evaluation episodes (into `videos/{run_name}`; needs moviepy)"""
-    save_model: bool = False
-    """whether to save the model into `runs/{run_name}`"""
-    runs_dir: str = "runs"
-    """the folder that holds the run folders"""
-    run_name: Optional[str] = None
-    """the run folder's name (default: {env_id}__{exp_name}__{seed}__{unix time})"""
-    checkpoint_freq: int = 50_000
-    """env steps between checkpoints (written at the next episode end; 0: only on SIGINT / SIGTERM)"""
-    resume: Optional[str] = None
-    """path of a checkpoint.pt to resume from (same configuration; appends to its run folder)"""
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]  # the name of this experiment
+    seed: int = 1  # seed of the experiment (python, numpy, torch, envs, action spaces)
+    torch_deterministic: bool = True  # if toggled, `torch.backends.cudnn.deterministic=True`
+    cuda: bool = False  # if toggled, train on the GPU when one is available
+    threads: int = 0  # torch CPU threads (0: the cores this process may use)
+    track: bool = False  # if toggled, this experiment will be tracked with Weights and Biases
+    wandb_project_name: str = "hier"  # the wandb's project name
+    wandb_entity: Optional[str] = None  # the entity (team) of wandb's project
+    capture_video: bool = False  # capture videos of the evaluation episodes into videos/{run_name} (needs moviepy)
+    save_model: bool = False  # whether to save the model into `runs/{run_name}`
+    runs_dir: str = "runs"  # the folder that holds the run folders
+    run_name: Optional[str] = None  # the run folder's name (default: {env_id}__{exp_name}__{seed}__{unix time})
+    checkpoint_freq: int = 50_000  # env steps between checkpoints, at episode ends (0: only on SIGINT / SIGTERM)
+    resume: Optional[str] = None  # a checkpoint.pt to continue, with its saved configuration, in its run folder
 
     # Algorithm specific arguments
-    env_id: str = "PandaSlide-v3"
-    """the id of the goal-conditioned environment"""
-    success_ends_episode: bool = True
-    """end an episode at its first successful step, on every family (Fetch alone never does; authors' runs)"""
-    total_timesteps: int = 500_000
-    """total env steps of the experiment (T_total)"""
-    buffer_size: int = 1_000_000
-    """the capacity of the standard replay buffer B_ser"""
-    gamma: Optional[float] = None
-    """the discount factor gamma (default: 0.95; 1.0 on PointMaze, as in the paper)"""
-    tau: float = 0.005
-    """target network polyak coefficient"""
-    batch_size: int = 256
-    """the batch size n of each update (B_ser part + B_hier part)"""
-    random_steps: int = 1000
-    """env steps of uniform-random actions before the policy acts (authors: start_steps)"""
-    learning_starts: int = 100
-    """env step from which gradient updates run, while actions may still be random (authors: update_after)"""
-    update_every: int = 50
-    """env steps between update phases; each phase does `update_every` gradient updates"""
-    policy_lr: float = 1e-3
-    """the learning rate of the policy network optimizer"""
-    q_lr: float = 1e-3
-    """the learning rate of the Q network optimizer"""
-    hidden_dim: int = 256
-    """width of the 3 hidden layers of the actor and each critic"""
-    exploration_noise: float = 0.1
-    """std of the Gaussian exploration noise (in units of the action scale)"""
-    policy_noise: float = 0.2
-    """std of the target policy smoothing noise (in units of the action scale)"""
-    noise_clip: float = 0.5
-    """clip of the target policy smoothing noise"""
-    policy_frequency: int = 2
-    """policy delay: the actor and the targets are updated every `policy_frequency` critic updates"""
-    eval_freq: int = 10_000
-    """env steps between evaluations (on a separate env with the unchanged mu_0, c = 1)"""
-    eval_episodes: int = 100
-    """deterministic episodes per evaluation"""
-    log_freq: int = 1000
-    """env steps between progress prints and SPS / loss logs"""
+    env_id: str = "PandaSlide-v3"  # the id of the goal-conditioned environment
+    success_ends_episode: bool = True  # a success ends the episode, on every family (Fetch too; authors' runs)
+    total_timesteps: int = 500_000  # total env steps of the experiment (T_total)
+    buffer_size: int = 1_000_000  # the capacity of the standard replay buffer B_ser
+    gamma: Optional[float] = None  # the discount factor gamma (default: 0.95; 1.0 on PointMaze, as in the paper)
+    tau: float = 0.005  # target network polyak coefficient
+    batch_size: int = 256  # the batch size n of each update (B_ser part + B_hier part)
+    random_steps: int = 1000  # env steps of uniform-random actions before the policy acts (authors: start_steps)
+    learning_starts: int = 100  # env step from which gradient updates run (authors: update_after)
+    update_every: int = 50  # env steps between update phases; each phase does `update_every` gradient updates
+    policy_lr: float = 1e-3  # the learning rate of the policy network optimizer
+    q_lr: float = 1e-3  # the learning rate of the Q network optimizer
+    hidden_dim: int = 256  # width of the 3 hidden layers of the actor and each critic
+    exploration_noise: float = 0.1  # std of the Gaussian exploration noise (in units of the action scale)
+    policy_noise: float = 0.2  # std of the target policy smoothing noise (in units of the action scale)
+    noise_clip: float = 0.5  # clip of the target policy smoothing noise
+    policy_frequency: int = 2  # policy delay: actor and targets are updated every `policy_frequency` critic updates
+    eval_freq: int = 10_000  # env steps between evaluations (on a separate env with the unchanged mu_0, c = 1)
+    eval_episodes: int = 100  # deterministic episodes per evaluation
+    log_freq: int = 1000  # env steps between progress prints and SPS / loss logs
 
     # HER: hindsight experience replay (Algorithm 1 line 14)
-    her: bool = True
-    """add k relabelled (virtual) transitions per real one to B_ser at episode end"""
-    her_strategy: Literal["final", "future", "episode"] = "final"
-    """HER goal selection strategy"""
-    her_k: int = 4
-    """virtual transitions per real transition (k)"""
-    her_only_truncated: bool = True
-    """relabel only episodes that ended by the time limit: a success gets no virtual transitions (authors' runs)"""
-    her_min_move: float = 0.01
-    """relabel only episodes whose achieved goal moved more than this in x-y (0: every episode; authors' runs)"""
+    her: bool = True  # add k relabelled (virtual) transitions per real one to B_ser at episode end
+    her_strategy: Literal["final", "future", "episode"] = "final"  # HER goal selection strategy
+    her_k: int = 4  # virtual transitions per real transition (k)
+    her_only_truncated: bool = True  # relabel only episodes cut by the time limit, not successes (authors' runs)
+    her_min_move: float = 0.01  # relabel only if the achieved goal moved more in x-y (0: always; authors' runs)
 
     # PER: prioritized experience replay of B_ser (Algorithm 1 line 28)
-    per: bool = False
-    """sample B_ser proportionally to |TD| (sum tree)"""
-    per_alpha: float = 0.6
-    """PER priority exponent alpha"""
-    per_beta0: float = 0.4
-    """PER importance-sampling exponent beta at t = 0, annealed linearly to 1"""
-    per_beta_z_sat: float = 0.8
-    """share of total timesteps after which PER beta = 1 (authors' runs)"""
-    per_eps: float = 1e-6
-    """PER priority offset epsilon"""
+    per: bool = False  # sample B_ser proportionally to |TD| (sum tree)
+    per_alpha: float = 0.6  # PER priority exponent alpha
+    per_beta0: float = 0.4  # PER importance-sampling exponent beta at t = 0, annealed linearly to 1
+    per_beta_z_sat: float = 0.8  # share of total timesteps after which PER beta = 1 (authors' runs)
+    per_eps: float = 1e-6  # PER priority offset epsilon
 
     # HiER: highlight experience replay (Section IV-A)
-    hier: bool = False
-    """store episodes with return R > lambda in a second buffer B_hier and sample from both"""
-    hier_buffer_size: int = 1_000_000
-    """the capacity of the highlight buffer B_hier"""
-    hier_lambda_mode: Literal["fix", "predefined", "ama"] = "predefined"
-    """lambda mode: fix, predefined (Eq. 2) or ama (Eq. 3)"""
-    hier_lambda_fix: float = -20.0
-    """Z_lambda: the constant lambda of the fix mode"""
-    hier_lambda_start: Optional[float] = None
-    """predefined lambda at t = 0 (default: -H for horizon H; -50 on Panda)"""
-    hier_lambda_end: Optional[float] = None
-    """predefined lambda after saturation (default: -H/5; -10 on Panda)"""
-    hier_lambda_z_sat: float = 0.8
-    """z_sat of Eq. 2: share of total timesteps after which lambda saturates"""
-    hier_lambda_profile: Literal["linear", "sqrt", "quad"] = "linear"
-    """profile of the predefined lambda"""
-    hier_ama_lambda0: Optional[float] = None
-    """lambda_0 of Eq. 3, used until w returns are seen (default: -H)"""
-    hier_ama_lambda_max: Optional[float] = None
-    """lambda_max of Eq. 3 (default: -H/5)"""
-    hier_ama_m: float = 10.0
-    """M of Eq. 3: constant shift over the mean return"""
-    hier_ama_w: int = 20
-    """w of Eq. 3: window of episode returns"""
-    hier_xi_mode: Optional[Literal["fix", "prioritized"]] = None
-    """xi mode: fix or prioritized (Eq. 4) (default: prioritized with PER, fix without, as in the paper)"""
-    hier_xi: float = 0.5
-    """Z_xi: share of the batch sampled from B_hier (fix mode, and the start of prioritized)"""
-    hier_xi_alpha: float = 0.95
-    """alpha_p of Eq. 4: how much prioritization is used"""
-    hier_xi_min: float = 0.1
-    """lower clip of the prioritized xi"""
-    hier_xi_max: float = 0.9
-    """upper clip of the prioritized xi"""
-    hier_include_eval: bool = True
-    """offer every evaluation episode to B_hier too, with the same lambda test (never to B_ser; authors' runs)"""
+    hier: bool = False  # store episodes with return R > lambda in a second buffer B_hier and sample from both
+    hier_buffer_size: int = 1_000_000  # the capacity of the highlight buffer B_hier
+    hier_lambda_mode: Literal["fix", "predefined", "ama"] = "predefined"  # lambda: fix, Eq. 2 or Eq. 3
+    hier_lambda_fix: float = -20.0  # Z_lambda: the constant lambda of the fix mode
+    hier_lambda_start: Optional[float] = None  # predefined lambda at t = 0 (default: -H for horizon H; -50 on Panda)
+    hier_lambda_end: Optional[float] = None  # predefined lambda after saturation (default: -H/5; -10 on Panda)
+    hier_lambda_z_sat: float = 0.8  # z_sat of Eq. 2: share of total timesteps after which lambda saturates
+    hier_lambda_profile: Literal["linear", "sqrt", "quad"] = "linear"  # profile of the predefined lambda
+    hier_ama_lambda0: Optional[float] = None  # lambda_0 of Eq. 3, used until w returns are seen (default: -H)
+    hier_ama_lambda_max: Optional[float] = None  # lambda_max of Eq. 3 (default: -H/5)
+    hier_ama_m: float = 10.0  # M of Eq. 3: constant shift over the mean return
+    hier_ama_w: int = 20  # w of Eq. 3: window of episode returns
+    hier_xi_mode: Optional[Literal["fix", "prioritized"]] = None  # xi: fix or Eq. 4 (default: Eq. 4 with PER)
+    hier_xi: float = 0.5  # Z_xi: share of the batch sampled from B_hier (fix mode, and the start of prioritized)
+    hier_xi_alpha: float = 0.95  # alpha_p of Eq. 4: how much prioritization is used
+    hier_xi_min: float = 0.1  # lower clip of the prioritized xi
+    hier_xi_max: float = 0.9  # upper clip of the prioritized xi
+    hier_include_eval: bool = True  # offer evaluation episodes to B_hier too, never to B_ser (authors' runs)
 
     # E2H-ISE: easy-to-hard initial state entropy curriculum (Section IV-B); HiER+ = HiER + ISE
-    ise: Literal["none", "predefined", "self-paced", "control", "control-adaptive"] = "none"
-    """c schedule that scales the initial state-goal distribution mu_0 (none: c = 1)"""
-    ise_z_sat: float = 0.8
-    """predefined c: share of total timesteps after which c = 1"""
-    ise_profile: Literal["linear", "sqrt", "quad"] = "linear"
-    """predefined c: profile"""
-    ise_w: int = 20
-    """w: window of training successes (self-paced, control)"""
-    ise_psi_low: float = 0.2
-    """Psi_low of Eq. 5 (self-paced)"""
-    ise_psi_high: float = 0.8
-    """Psi_high of Eq. 5 (self-paced)"""
-    ise_delta: Optional[float] = None
-    """delta: step of c (default: 0.05 self-paced, 0.01 control and control-adaptive)"""
-    ise_psi: float = 0.8
-    """psi of Eq. 6: target training success rate (control)"""
-    ise_psi_shift: float = 0.2
-    """Delta of Eq. 7: shift over the mean eval success rate (control-adaptive)"""
-    ise_psi_max: float = 0.9
-    """psi_max of Eq. 7 (control-adaptive)"""
-    ise_eval_w: int = 3
-    """control-adaptive: number of last eval success rates averaged in Eq. 7"""
+    ise: Literal["none", "predefined", "self-paced", "control", "control-adaptive"] = "none"  # c schedule of mu_0
+    ise_z_sat: float = 0.8  # predefined c: share of total timesteps after which c = 1
+    ise_profile: Literal["linear", "sqrt", "quad"] = "linear"  # predefined c: profile
+    ise_w: int = 20  # w: window of training successes (self-paced, control)
+    ise_psi_low: float = 0.2  # Psi_low of Eq. 5 (self-paced)
+    ise_psi_high: float = 0.8  # Psi_high of Eq. 5 (self-paced)
+    ise_delta: Optional[float] = None  # delta: step of c (default: 0.05 self-paced, 0.01 control and control-adaptive)
+    ise_psi: float = 0.8  # psi of Eq. 6: target training success rate (control)
+    ise_psi_shift: float = 0.2  # Delta of Eq. 7: shift over the mean eval success rate (control-adaptive)
+    ise_psi_max: float = 0.9  # psi_max of Eq. 7 (control-adaptive)
+    ise_eval_w: int = 3  # control-adaptive: number of last eval success rates averaged in Eq. 7
 
+
+    def __post_init__(self):  # bad input exits naming the flag, before anything starts (components check their own)
+        rules = ((">= 1", lambda v: v >= 1, "total_timesteps batch_size buffer_size hier_buffer_size update_every "
+                  "eval_freq eval_episodes her_k hidden_dim log_freq"), ("> 0", lambda v: v > 0, "policy_lr q_lr"),
+                 (">= 0", lambda v: v >= 0, "learning_starts random_steps checkpoint_freq her_min_move"),
+                 ("in [0, 1]", lambda v: v is None or 0 <= v <= 1, "gamma tau per_beta0"),
+                 ("in (0, 1]", lambda v: 0 < v <= 1, "per_beta_z_sat"),
+                 (">= 0", lambda v: v >= 0, "exploration_noise policy_noise noise_clip"),
+                 (">= 1", lambda v: v >= 1, "policy_frequency"))  # the agent's own
+        bad = [f"--{k.replace('_', '-')} must be {rule}, got {getattr(self, k)}"
+               for rule, ok, keys in rules for k in keys.split() if not ok(getattr(self, k))]
+        bad += [f"--{k.replace('_', '-')} needs {m} (pip install {m})" for k, m in (("capture_video", "moviepy"),
+                ("track", "wandb")) if getattr(self, k) and not importlib.util.find_spec(m)]
+        curriculum.register_paper_mazes()
+        bad += [f"--env-id {self.env_id!r} is not a registered environment (e.g. PandaSlide-v3, FetchSlide-v4, "
+                "PointMaze-S-v3, PointMaze-Wall-v3)"] if self.env_id not in gym.registry else []
+        if bad:
+            sys.exit("error: " + "\nerror: ".join(bad))
 
 def make_env(env_id, seed, success_ends, ise=False, video_dir=None):
     """One goal-conditioned env; E2H-ISE wraps the training env only (evaluation keeps mu_0, c = 1)."""
-    env = gym.make(env_id, render_mode="rgb_array") if video_dir else gym.make(env_id)
+    with curriculum.quiet():  # pybullet prints its argv when a panda-gym env connects
+        env = gym.make(env_id, render_mode="rgb_array") if video_dir else gym.make(env_id)
     if video_dir:
         env = gym.wrappers.RecordVideo(env, video_dir, episode_trigger=lambda e: True, disable_logger=True)
     if success_ends:
@@ -202,110 +149,6 @@ def make_env(env_id, seed, success_ends, ise=False, video_dir=None):
 def flat(o):
     """Network input: concat(observation, desired_goal)."""
     return np.concatenate([o["observation"], o["desired_goal"]]).astype(np.float32)
-
-
-# Runs that survive: checkpoints hold everything the rest of the run depends on; a resumed run gives the same
-# eval.csv as an uninterrupted one. They are written at episode ends, before the reset, so the env's state is
-# only its RNGs. These flags may change on resume; any other change is refused.
-RESUME_MAY_CHANGE = {"resume", "checkpoint_freq", "runs_dir", "run_name", "threads", "cuda", "track",
-                     "wandb_project_name", "wandb_entity", "capture_video", "save_model", "log_freq"}
-
-
-def save_checkpoint(path, state):
-    """Atomic write: a crash during the write keeps the last good checkpoint."""
-    torch.save(state, path + ".tmp")
-    os.replace(path + ".tmp", path)
-
-
-def load_checkpoint(path, args):
-    """The checkpoint's state, or an exit naming --resume and what is wrong with it."""
-    if not os.path.isfile(path):
-        sys.exit(f"error: --resume {path!r}: no such checkpoint file")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-        saved = ckpt["args"]
-    except Exception as e:  # a truncated or foreign file
-        sys.exit(f"error: --resume {path!r} is not a readable checkpoint ({type(e).__name__}: {e})")
-    if saved.get("algo") != ALGO:
-        sys.exit(f"error: --resume {path!r} was written by {saved.get('algo')}_hier.py, not {ALGO}_hier.py")
-    current = vars(args)
-    diff = [f"--{k.replace('_', '-')}: checkpoint {saved.get(k)!r}, now {current[k]!r}"
-            for k in current if k not in RESUME_MAY_CHANGE and saved.get(k) != current[k]]
-    if diff:
-        sys.exit("error: --resume refuses a changed configuration:\n  " + "\n  ".join(diff))
-    return ckpt
-
-
-def rng_states(env, rngs):
-    """Every RNG the rest of the run draws from: python, numpy, torch, ours (replay, HER, resets), the action space."""
-    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
-            "ours": {k: g.bit_generator.state for k, g in rngs.items()},
-            "action_space": env.action_space.np_random.bit_generator.state}
-
-
-def set_rng_states(s, env, rngs):
-    random.setstate(s["python"])
-    np.random.set_state(s["numpy"])
-    torch.set_rng_state(s["torch"])
-    if s["cuda"] is not None and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(s["cuda"])
-    for k, g in rngs.items():
-        g.bit_generator.state = s["ours"][k]
-    env.action_space.np_random.bit_generator.state = s["action_space"]
-
-
-def validate(args):
-    """Bad input: exit with a message that names the flag, before any training starts."""
-
-    def check(ok, msg):
-        if not ok:
-            sys.exit(f"error: {msg}")
-
-    for flag, value in [("--total-timesteps", args.total_timesteps), ("--batch-size", args.batch_size),
-                        ("--buffer-size", args.buffer_size), ("--hier-buffer-size", args.hier_buffer_size),
-                        ("--update-every", args.update_every), ("--eval-freq", args.eval_freq),
-                        ("--eval-episodes", args.eval_episodes), ("--her-k", args.her_k),
-                        ("--hier-ama-w", args.hier_ama_w), ("--ise-w", args.ise_w), ("--ise-eval-w", args.ise_eval_w),
-                        ("--hidden-dim", args.hidden_dim), ("--log-freq", args.log_freq)]:
-        check(value >= 1, f"{flag} must be >= 1, got {value}")
-    check(args.learning_starts >= 0, f"--learning-starts must be >= 0, got {args.learning_starts}")
-    check(args.random_steps >= 0, f"--random-steps must be >= 0, got {args.random_steps}")
-    check(args.her_min_move >= 0, f"--her-min-move must be >= 0, got {args.her_min_move}")
-    check(args.checkpoint_freq >= 0, f"--checkpoint-freq must be >= 0, got {args.checkpoint_freq}")
-    check(args.gamma is None or 0.0 <= args.gamma <= 1.0, f"--gamma must be in [0, 1], got {args.gamma}")
-    for flag, value in [("--tau", args.tau), ("--hier-xi", args.hier_xi), ("--hier-xi-alpha", args.hier_xi_alpha),
-                        ("--hier-xi-min", args.hier_xi_min), ("--hier-xi-max", args.hier_xi_max),
-                        ("--hier-lambda-z-sat", args.hier_lambda_z_sat), ("--ise-z-sat", args.ise_z_sat),
-                        ("--ise-psi-low", args.ise_psi_low), ("--ise-psi-high", args.ise_psi_high),
-                        ("--ise-psi", args.ise_psi), ("--ise-psi-shift", args.ise_psi_shift),
-                        ("--ise-psi-max", args.ise_psi_max), ("--per-alpha", args.per_alpha),
-                        ("--per-beta0", args.per_beta0), ("--per-beta-z-sat", args.per_beta_z_sat)]:
-        check(0.0 <= value <= 1.0, f"{flag} must be in [0, 1], got {value}")
-    check(min(args.hier_lambda_z_sat, args.ise_z_sat, args.per_beta_z_sat) > 0,
-          "--hier-lambda-z-sat, --ise-z-sat and --per-beta-z-sat must be > 0")
-    check(args.ise_delta is None or 0.0 < args.ise_delta <= 1.0, f"--ise-delta must be in (0, 1], got {args.ise_delta}")
-    check(args.hier_xi_min <= args.hier_xi_max, "--hier-xi-min must be <= --hier-xi-max")
-    check(args.ise_psi_low <= args.ise_psi_high, "--ise-psi-low must be <= --ise-psi-high")
-    check(args.per_eps > 0, f"--per-eps must be > 0, got {args.per_eps}")
-    check(args.policy_lr > 0 and args.q_lr > 0, "--policy-lr and --q-lr must be > 0")
-    check(args.policy_frequency >= 1, f"--policy-frequency must be >= 1, got {args.policy_frequency}")
-    check(min(args.exploration_noise, args.policy_noise, args.noise_clip) >= 0,
-          "--exploration-noise, --policy-noise and --noise-clip must be >= 0")
-    if args.capture_video:
-        try:
-            import moviepy  # noqa: F401
-        except ImportError:
-            sys.exit("error: --capture-video needs moviepy (pip install moviepy)")
-    if args.track:
-        try:
-            import wandb  # noqa: F401
-        except ImportError:
-            sys.exit("error: --track needs wandb (pip install wandb)")
-    curriculum.register_paper_mazes()
-    if args.env_id not in gym.registry:
-        sys.exit(f"error: --env-id {args.env_id!r} is not a registered environment "
-                 "(e.g. PandaSlide-v3, FetchSlide-v4, PointMaze-S-v3, PointMaze-Wall-v3)")
 
 
 class QNetwork(nn.Module):
@@ -330,7 +173,7 @@ class QNetwork(nn.Module):
                 w, b = w.detach(), b.detach()
             h = torch.baddbmm(b, h, w)
             if i < len(self.weights) - 1:
-                h = F.relu(h)
+                h = torch.relu(h)
         return h.squeeze(-1)
 
 
@@ -359,7 +202,8 @@ class Actor(nn.Module):
         action = self(x.unsqueeze(0))[0]
         if not deterministic:
             action = action + torch.randn_like(action) * self.action_scale * self.exploration_noise
-            action = torch.max(torch.min(action, self.action_bias + self.action_scale), self.action_bias - self.action_scale)
+            low, high = self.action_bias - self.action_scale, self.action_bias + self.action_scale
+            action = torch.max(torch.min(action, high), low)
         return action.cpu().numpy()
 
 
@@ -372,7 +216,7 @@ def evaluate(actor, eval_env, n_episodes, success_key, device, rng, b_hier=None,
     """Deterministic episodes on the separate c = 1 env (Algorithm 1 lines 32-34).
     Success = the last step of the episode reports success. Given b_hier (authors' protocol), every episode,
     recorded in the spare episode buffer `episode`, is offered to B_hier with the same lambda test."""
-    successes, returns, lengths = [], [], []
+    results = []  # (success, return, length) per episode
     for _ in range(n_episodes):
         o, _ = eval_env.reset(seed=reset_seed(rng))
         done, ret, length, info = False, 0.0, 0, {}
@@ -387,70 +231,112 @@ def evaluate(actor, eval_env, n_episodes, success_key, device, rng, b_hier=None,
         if b_hier is not None:
             b_hier.store_episode(episode.transitions(), episode.ret, global_step)  # lambda < R, as in training
             episode.clear()
-        successes.append(float(info[success_key]))
-        returns.append(ret)
-        lengths.append(length)
-    return float(np.mean(successes)), float(np.mean(returns)), float(np.mean(lengths))
+        results.append((float(info[success_key]), ret, length))
+    return tuple(float(x) for x in np.mean(results, axis=0))
+
+
+# Runs that survive: a checkpoint holds everything the rest of the run depends on, written at an episode end
+# (before the next reset, so the envs hold nothing but their seeds); a resumed run gives the same eval.csv.
+# Only these flags may differ on resume: placement and logging.
+RESUME_MAY_CHANGE = {"resume", "checkpoint_freq", "runs_dir", "run_name", "threads", "cuda", "track",
+                     "wandb_project_name", "wandb_entity", "capture_video", "save_model", "log_freq"}
+
+
+def rng_state(env, rngs, state=None):
+    """Every RNG the run draws from (python, numpy, torch, ours, the action space): returned, or set from `state`."""
+    gens = {**rngs, "action_space": env.action_space.np_random}
+    if state is None:
+        return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+                **{k: g.bit_generator.state for k, g in gens.items()}}
+    random.setstate(state["python"]), np.random.set_state(state["numpy"]), torch.set_rng_state(state["torch"])
+    if state["cuda"] is not None and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+    for k, g in gens.items():
+        g.bit_generator.state = state[k]
 
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    validate(args)
+    ckpt = None
+    if args.resume:  # the saved configuration; the flags given now on top of it (refused if they change it)
+        if not os.path.isfile(args.resume):
+            sys.exit(f"error: --resume {args.resume!r}: no such checkpoint file")
+        try:
+            ckpt = torch.load(args.resume, map_location="cpu", weights_only=False)
+            saved = Args(**{f.name: ckpt["args"][f.name] for f in fields(Args)})
+        except Exception as e:  # truncated or foreign
+            sys.exit(f"error: --resume {args.resume!r} is not a readable checkpoint ({type(e).__name__}: {e})")
+        if ckpt["args"]["algo"] != ALGO:
+            sys.exit(f"error: --resume {args.resume!r}: written by {ckpt['args']['algo']}_hier.py, not {ALGO}_hier.py")
+        args = tyro.cli(Args, default=replace(saved, resume=args.resume))
+        diff = [f"--{k.replace('_', '-')}: checkpoint {v!r}, now {getattr(args, k)!r}"
+                for k, v in asdict(saved).items() if k not in RESUME_MAY_CHANGE and getattr(args, k) != v]
+        if diff:
+            sys.exit("error: --resume refuses a changed configuration:\n  " + "\n  ".join(diff))
 
-    # TRY NOT TO MODIFY: envs, resolved defaults, logging
+    if args.eval_freq > args.total_timesteps:
+        print(f"warning: --eval-freq {args.eval_freq} > --total-timesteps {args.total_timesteps}: no evaluation "
+              "will run", file=sys.stderr)
+
+    # TRY NOT TO MODIFY: the envs, resolved defaults (recorded in args.json), the components
+    run_name = args.run_name or f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    run_dir = os.path.dirname(os.path.abspath(args.resume)) if ckpt else os.path.join(args.runs_dir, run_name)
+    run_name, ckpt_path = os.path.basename(run_dir), os.path.join(run_dir, "checkpoint.pt")
+    video_dir = f"videos/{run_name}" if args.capture_video else None
+
+    def make_envs():  # the training env (E2H-ISE wraps it) and the separate evaluation env (c = 1)
+        return (make_env(args.env_id, args.seed, args.success_ends_episode, ise=args.ise != "none"),
+                make_env(args.env_id, args.seed + 1, args.success_ends_episode, video_dir=video_dir))
+
     try:
-        env = make_env(args.env_id, args.seed, args.success_ends_episode, ise=args.ise != "none")
+        env, eval_env = make_envs()
+        compute_reward, compute_terminated, success_key = curriculum.goal_env_functions(env, args.success_ends_episode)
     except (gym.error.Error, ValueError, TypeError) as e:
         sys.exit(f"error: cannot build --env-id {args.env_id!r} with --ise {args.ise}: {e}")
-    try:
-        compute_reward, compute_terminated, success_key = curriculum.goal_env_functions(env, args.success_ends_episode)
-    except ValueError as e:
-        sys.exit(f"error: {e}")
-    H = env.spec.max_episode_steps
-    if H is None:
+    if (H := env.spec.max_episode_steps) is None:
         sys.exit(f"error: --env-id {args.env_id!r} has no time limit (max_episode_steps); HiER needs episodes")
-    family = curriculum.env_family(env)
-    args.gamma = args.gamma if args.gamma is not None else (1.0 if family == "maze" else 0.95)
-    args.hier_lambda_start = args.hier_lambda_start if args.hier_lambda_start is not None else -float(H)
-    args.hier_lambda_end = args.hier_lambda_end if args.hier_lambda_end is not None else -H / 5.0
-    args.hier_ama_lambda0 = args.hier_ama_lambda0 if args.hier_ama_lambda0 is not None else -float(H)
-    args.hier_ama_lambda_max = args.hier_ama_lambda_max if args.hier_ama_lambda_max is not None else -H / 5.0
-    args.hier_xi_mode = args.hier_xi_mode or ("prioritized" if args.per else "fix")
+    resolved = {"gamma": 1.0 if curriculum.env_family(env) == "maze" else 0.95, "hier_lambda_start": -float(H),
+                "hier_lambda_end": -H / 5.0, "hier_ama_lambda0": -float(H), "hier_ama_lambda_max": -H / 5.0,
+                "hier_xi_mode": "prioritized" if args.per else "fix"}  # gamma 1 on the mazes: paper, Section V-E
+    for k, v in resolved.items():
+        setattr(args, k, v if getattr(args, k) is None else getattr(args, k))
+    obs_space = env.observation_space
+    goal_dim, act_dim = obs_space["desired_goal"].shape[0], env.action_space.shape[0]
+    obs_dim = obs_space["observation"].shape[0] + goal_dim
     try:
-        ise = curriculum.ISECurriculum(
-            args.ise, args.total_timesteps, z_sat=args.ise_z_sat, profile=args.ise_profile, psi_low=args.ise_psi_low,
-            psi_high=args.ise_psi_high, delta=args.ise_delta, w=args.ise_w, psi=args.ise_psi,
-            Delta=args.ise_psi_shift, psi_max=args.ise_psi_max, eval_w=args.ise_eval_w)
+        ise = curriculum.ISECurriculum(args.ise, args.total_timesteps,
+                                       **{k[4:]: v for k, v in vars(args).items() if k.startswith("ise_")})
+        args.ise_delta = ise.delta
+        b_ser = (buffers.PrioritizedReplayBuffer(args.buffer_size, obs_dim, act_dim, args.per_alpha, args.per_eps)
+                 if args.per else buffers.ReplayBuffer(args.buffer_size, obs_dim, act_dim))  # B_ser
+        hier_params = {k[5:]: v for k, v in vars(args).items()  # the --hier-* flags are B_hier's parameters
+                       if k.startswith("hier_") and k not in ("hier_buffer_size", "hier_include_eval")}
+        b_hier = buffers.HighlightBuffer(args.hier_buffer_size, obs_dim, act_dim, total_timesteps=args.total_timesteps,
+                                         **hier_params) if args.hier else None  # B_hier
     except ValueError as e:
         sys.exit(f"error: {e}")
-    args.ise_delta = ise.delta
-    ckpt = load_checkpoint(args.resume, args) if args.resume else None
-    if ckpt:
-        run_dir = os.path.dirname(os.path.abspath(args.resume))
-        run_name = os.path.basename(run_dir)
-    else:
-        run_name = args.run_name or f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-        run_dir = os.path.join(args.runs_dir, run_name)
-    ckpt_path = os.path.join(run_dir, "checkpoint.pt")
-    video_dir = f"videos/{run_name}" if args.capture_video else None
-    eval_env = make_env(args.env_id, args.seed + 1, args.success_ends_episode, video_dir=video_dir)
+    episode = buffers.Episode(H, obs_space["observation"].shape[0], goal_dim, act_dim)  # E
+    eval_episode = buffers.Episode(H, obs_space["observation"].shape[0], goal_dim, act_dim)  # empty between evals
 
-    os.makedirs(run_dir, exist_ok=True)
-    if not ckpt:
-        with open(os.path.join(run_dir, "args.json"), "w") as f:
-            json.dump({**asdict(args), "algo": ALGO, "run_name": run_name, "horizon": H}, f, indent=2)
+    # TRY NOT TO MODIFY: the run folder and logging
+    try:
+        os.makedirs(run_dir, exist_ok=True)
+        if not ckpt:
+            with open(os.path.join(run_dir, "args.json"), "w") as f:
+                json.dump({**asdict(args), "algo": ALGO, "run_name": run_name, "horizon": H}, f, indent=2)
+        eval_file = open(os.path.join(run_dir, "eval.csv"), "w", newline="")
+    except OSError as e:
+        sys.exit(f"error: --runs-dir {args.runs_dir!r}: cannot write the run folder {run_dir!r} ({e.strerror})")
     if args.track:
         import wandb
-
         wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
                    config=vars(args), name=run_name, save_code=True)
-    from torch.utils.tensorboard import SummaryWriter
-
     start_step = ckpt["global_step"] + 1 if ckpt else 1
     writer = SummaryWriter(run_dir, purge_step=start_step if ckpt else None)  # a resumed run drops later events
-    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    writer.add_text("hyperparameters",
+                    "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
     eval_rows = ckpt["eval_rows"] if ckpt else []  # the eval history; eval.csv is rewritten from it on resume
-    eval_file = open(os.path.join(run_dir, "eval.csv"), "w", newline="")
     eval_csv = csv.writer(eval_file)
     eval_csv.writerows([["global_step", "success_rate", "mean_return", "mean_length"], *eval_rows])
     eval_file.flush()
@@ -463,13 +349,9 @@ if __name__ == "__main__":
     torch.set_num_threads(args.threads or len(os.sched_getaffinity(0)))
     torch.set_flush_denormal(True)  # denormal floats slow the ReLU backward on CPU ~10x
     rng = np.random.default_rng(args.seed)  # replay sampling and HER goals
-    rngs = {"replay": rng, "reset": np.random.default_rng([args.seed, 1]), "eval": np.random.default_rng([args.seed, 2])}
+    rngs = {"replay": rng,
+            "reset": np.random.default_rng([args.seed, 1]), "eval": np.random.default_rng([args.seed, 2])}
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
-
-    obs_space = env.observation_space
-    obs_dim = obs_space["observation"].shape[0] + obs_space["desired_goal"].shape[0]
-    goal_dim = obs_space["desired_goal"].shape[0]
-    act_dim = env.action_space.shape[0]
 
     # ALGO LOGIC: initialize agent here (Algorithm 1 lines 1-5)
     actor = Actor(obs_dim, act_dim, args.hidden_dim, env.action_space, args.exploration_noise).to(device)
@@ -487,22 +369,6 @@ if __name__ == "__main__":
     targets = list(actor_target.parameters()) + list(qf_target.parameters())
     sources = list(actor.parameters()) + list(qf.parameters())
 
-    if args.per:  # B_ser
-        b_ser = buffers.PrioritizedReplayBuffer(args.buffer_size, obs_dim, act_dim, alpha=args.per_alpha, eps=args.per_eps)
-    else:
-        b_ser = buffers.ReplayBuffer(args.buffer_size, obs_dim, act_dim)
-    b_hier = None  # B_hier
-    if args.hier:
-        b_hier = buffers.HighlightBuffer(
-            args.hier_buffer_size, obs_dim, act_dim, total_timesteps=args.total_timesteps,
-            lambda_mode=args.hier_lambda_mode, lambda_fix=args.hier_lambda_fix, lambda_start=args.hier_lambda_start,
-            lambda_end=args.hier_lambda_end, lambda_z_sat=args.hier_lambda_z_sat, lambda_profile=args.hier_lambda_profile,
-            ama_lambda0=args.hier_ama_lambda0, ama_lambda_max=args.hier_ama_lambda_max, ama_M=args.hier_ama_m,
-            ama_w=args.hier_ama_w, xi_mode=args.hier_xi_mode, xi=args.hier_xi, xi_alpha=args.hier_xi_alpha,
-            xi_min=args.hier_xi_min, xi_max=args.hier_xi_max)
-    episode = buffers.Episode(H, obs_space["observation"].shape[0], goal_dim, act_dim)  # E
-    eval_episode = buffers.Episode(H, obs_space["observation"].shape[0], goal_dim, act_dim)  # empty between evals
-
     def update(data):
         """One TD3 update on a mixed batch D = D_ser + D_hier (Algorithm 1 line 27). Returns |TD| per row
         (mean of the twin critics) for PER and the prioritized xi, and the losses."""
@@ -510,7 +376,8 @@ if __name__ == "__main__":
         with torch.no_grad():  # target policy smoothing
             noise = (torch.randn_like(act) * args.policy_noise).clamp(-args.noise_clip, args.noise_clip)
             next_act = actor_target(next_obs) + noise * actor.action_scale
-            next_act = torch.max(torch.min(next_act, actor.action_bias + actor.action_scale), actor.action_bias - actor.action_scale)
+            low, high = actor.action_bias - actor.action_scale, actor.action_bias + actor.action_scale
+            next_act = torch.max(torch.min(next_act, high), low)
             min_q_next = qf_target(next_obs, next_act).min(0).values  # clipped double-Q
             target_q = rew + (1.0 - term) * args.gamma * min_q_next  # truncation bootstraps, termination does not
         q = qf(obs, act)
@@ -531,26 +398,17 @@ if __name__ == "__main__":
         return td.detach().abs().mean(0), {"qf_loss": qf_loss.detach(), "actor_loss": stats["actor_loss"],
                                            "qf_values": q.detach().mean()}
 
-    def to_torch(batch):
-        return [torch.as_tensor(x, device=device) for x in (batch.obs, batch.act, batch.rew, batch.next_obs,
-                                                            batch.term, batch.weights)]
-
     # TRY NOT TO MODIFY: resume, signals
-    stats = {"ep_count": 0, "n_updates": 0, "best_eval": float("-inf"), "last_eval": float("nan"),
+    stats = {"ep_count": 0, "n_updates": 0, "best_eval": None, "last_eval": None,
              "actor_loss": torch.zeros((), device=device)}
+    parts = {**agent, "b_ser": b_ser, "b_hier": b_hier, "episode": episode, "ise": ise}  # all with a state_dict
     if ckpt:
-        for k, module in agent.items():
-            module.load_state_dict(ckpt["agent"][k])
-        b_ser.load_state_dict(ckpt["b_ser"])
-        if b_hier is not None:
-            b_hier.load_state_dict(ckpt["b_hier"])
-        episode.load_state_dict(ckpt["episode"])
-        ise.load_state_dict(ckpt["ise"])
+        for k, part in parts.items():
+            part is None or part.load_state_dict(ckpt["parts"][k])
         stats = ckpt["stats"]
-        set_rng_states(ckpt["rng"], env, rngs)
+        rng_state(env, rngs, ckpt["rng"])
         print(f"resumed {run_dir} at global_step={ckpt['global_step']}", flush=True)
-    last_ckpt_step = start_step - 1
-    stop = []  # the signals received; on the first, the run checkpoints at the end of the current episode
+    last_ckpt_step, stop = start_step - 1, []  # stop: the signals received; the run checkpoints at the episode end
 
     def on_signal(signum, frame):
         if stop:
@@ -566,29 +424,6 @@ if __name__ == "__main__":
     log_step, losses, need_reset, beta = start_step - 1, None, True, args.per_beta0
     for global_step in range(start_step, args.total_timesteps + 1):
         if need_reset:  # Algorithm 1 lines 6 and 21: s <- mu_0(c_j)
-            if stop or (args.checkpoint_freq and global_step - 1 - last_ckpt_step >= args.checkpoint_freq):
-                save_checkpoint(ckpt_path, {
-                    "args": {**vars(args), "algo": ALGO}, "global_step": global_step - 1, "eval_rows": eval_rows,
-                    "agent": {k: m.state_dict() for k, m in agent.items()},
-                    "b_ser": b_ser.state_dict(), "b_hier": b_hier.state_dict() if b_hier is not None else None,
-                    "episode": episode.state_dict(), "ise": ise.state_dict(), "stats": stats,
-                    "rng": rng_states(env, rngs)})
-                last_ckpt_step = global_step - 1
-                if not stop:
-                    # A resumed run starts from fresh envs; so does this run, so that both go on alike
-                    # (PyBullet keeps solver state across resets that no checkpoint can hold).
-                    action_rng = env.action_space.np_random.bit_generator.state
-                    env.close()
-                    eval_env.close()
-                    env = make_env(args.env_id, args.seed, args.success_ends_episode, ise=args.ise != "none")
-                    eval_env = make_env(args.env_id, args.seed + 1, args.success_ends_episode, video_dir=video_dir)
-                    env.action_space.np_random.bit_generator.state = action_rng
-                if stop:
-                    writer.close()
-                    eval_file.close()
-                    print(f"stopped at global_step={global_step - 1}; resume with:\n  python {sys.argv[0]} "
-                          f"{' '.join(a for a in sys.argv[1:] if a)} --resume {ckpt_path}", flush=True)
-                    sys.exit(128 + stop[0])
             if args.ise != "none":
                 env.set_c(ise.c)
             o, _ = env.reset(seed=reset_seed(rngs["reset"]))
@@ -609,13 +444,14 @@ if __name__ == "__main__":
             b_ser.add(*real)  # line 13
             # line 14; authors' protocol: only episodes cut by the time limit, only if the achieved goal moved
             if args.her and episode.her_eligible(truncated, args.her_only_truncated, args.her_min_move):
-                b_ser.add(*episode.her_transitions(args.her_strategy, args.her_k, rng, compute_reward, compute_terminated))
+                b_ser.add(*episode.her_transitions(args.her_strategy, args.her_k, rng, compute_reward,
+                                                   compute_terminated))
             if b_hier is not None:  # lines 15-18: store E in B_hier if lambda_j < R
                 b_hier.store_episode(real, episode.ret, global_step)
             success = bool(info[success_key])
-            writer.add_scalar("charts/episodic_return", episode.ret, global_step)
-            writer.add_scalar("charts/episodic_length", len(episode), global_step)
-            writer.add_scalar("charts/success_rate", float(success), global_step)
+            for k, v in (("episodic_return", episode.ret), ("episodic_length", len(episode)),
+                         ("success_rate", success)):
+                writer.add_scalar(f"charts/{k}", v, global_step)
             ise.update(success, global_step)  # line 19: update c_j (applied at the reset)
             stats["ep_count"] += 1
             episode.clear()  # line 20
@@ -623,64 +459,67 @@ if __name__ == "__main__":
 
         # ALGO LOGIC: training (Algorithm 1 lines 23-31)
         if global_step >= args.learning_starts and global_step % args.update_every == 0 and len(b_ser) > 0:
-            beta = args.per_beta0 + (1.0 - args.per_beta0) * min(1.0, global_step / (args.per_beta_z_sat * args.total_timesteps))
+            t_sat = args.per_beta_z_sat * args.total_timesteps  # PER beta: beta0 -> 1 linearly until t_sat
+            beta = args.per_beta0 + (1 - args.per_beta0) * min(1.0, global_step / t_sat)
             finite = torch.ones((), dtype=torch.bool, device=device)
             for _ in range(args.update_every):
                 batch, n_ser = buffers.sample_mixed(b_ser, b_hier, args.batch_size, rng, beta)  # lines 24-26
-                td_abs, losses = update(to_torch(batch))  # line 27
+                data = [torch.as_tensor(x, device=device) for x in batch[:6]]  # obs, act, rew, next_obs, term, weights
+                td_abs, losses = update(data)  # line 27
                 stats["n_updates"] += 1
-                finite &= torch.isfinite(torch.stack([losses["qf_loss"], losses["actor_loss"], losses["qf_values"]])).all()
-                if args.per or (b_hier is not None and b_hier.xi_mode == "prioritized"):
-                    td_np = td_abs.cpu().numpy()
-                    if args.per:  # line 28: only the B_ser part is re-prioritised
-                        b_ser.update_priorities(batch.idx[:n_ser], td_np[:n_ser])
-                    if b_hier is not None and n_ser < len(td_np):  # lines 29-30: Eq. 4
-                        b_hier.update_xi(float(td_np[:n_ser].mean()) if n_ser else 0.0, float(td_np[n_ser:].mean()))
+                finite &= torch.isfinite(torch.stack([losses[k] for k in ("qf_loss", "actor_loss", "qf_values")])).all()
+                if args.per or (b_hier is not None and b_hier.xi_mode == "prioritized"):  # lines 28-30
+                    buffers.update_priorities(b_ser, b_hier, batch, n_ser, td_abs.cpu().numpy())
             if not finite:  # one host sync per update phase
                 bad = [k for k in ("qf_loss", "actor_loss", "qf_values") if not torch.isfinite(losses[k])] or ["a loss"]
                 sys.exit(f"error: non-finite {', '.join(bad)} at global_step={global_step}; stopping. The last good "
                          f"checkpoint {ckpt_path if os.path.exists(ckpt_path) else '(none yet)'} stays")
 
         if global_step % args.eval_freq == 0:  # Algorithm 1 lines 32-34
-            success_rate, mean_return, mean_length = evaluate(actor, eval_env, args.eval_episodes, success_key, device, rngs["eval"],
-                                                              b_hier if args.hier_include_eval else None, eval_episode, global_step)
-            stats["last_eval"], stats["best_eval"] = success_rate, max(stats["best_eval"], success_rate)
-            ise.record_eval(success_rate)
-            eval_rows.append([global_step, success_rate, mean_return, mean_length])
-            eval_csv.writerow(eval_rows[-1])
-            eval_file.flush()
-            writer.add_scalar("eval/success_rate", success_rate, global_step)
-            writer.add_scalar("eval/mean_return", mean_return, global_step)
-            writer.add_scalar("eval/mean_length", mean_length, global_step)
+            row = [global_step, *evaluate(actor, eval_env, args.eval_episodes, success_key, device, rngs["eval"],
+                                          b_hier if args.hier_include_eval else None, eval_episode, global_step)]
+            stats["last_eval"], stats["best_eval"] = row[1], max(stats["best_eval"] or 0.0, row[1])
+            ise.record_eval(row[1])
+            eval_rows.append(row)
+            eval_csv.writerow(row), eval_file.flush()
+            for k, v in zip(("success_rate", "mean_return", "mean_length"), row[1:]):
+                writer.add_scalar(f"eval/{k}", v, global_step)
 
         if global_step % args.log_freq == 0:
-            now = time.time()
-            sps = int((global_step - log_step) / max(now - log_time, 1e-9))
-            log_step, log_time = global_step, now
-            writer.add_scalar("charts/SPS", sps, global_step)
-            writer.add_scalar("ise/c", ise.c, global_step)
-            if args.per:
-                writer.add_scalar("per/beta", beta, global_step)
-            if b_hier is not None:
-                writer.add_scalar("hier/lambda", b_hier.lam, global_step)
-                writer.add_scalar("hier/xi", b_hier.xi, global_step)
-                writer.add_scalar("hier/buffer_size", len(b_hier), global_step)
-            for k, v in (losses or {}).items():
-                writer.add_scalar(f"losses/{k}", v.item(), global_step)
-            print(f"global_step={global_step} SPS={sps} episodes={stats['ep_count']} c={ise.c:.2f}"
-                  + (f" lambda={b_hier.lam:.1f} xi={b_hier.xi:.2f} |B_hier|={len(b_hier)}" if b_hier is not None else "")
-                  + f" eval/success_rate={stats['last_eval']:.2f}", flush=True)
+            sps = int((global_step - log_step) / max(time.time() - log_time, 1e-9))
+            log_step, log_time = global_step, time.time()
+            scalars = {"charts/SPS": sps, "ise/c": ise.c, **({"per/beta": beta} if args.per else {}),
+                       **{f"losses/{k}": v.item() for k, v in (losses or {}).items()}, **({} if b_hier is None else
+                       {"hier/lambda": b_hier.lam, "hier/xi": b_hier.xi, "hier/buffer_size": len(b_hier)})}
+            for k, v in scalars.items():
+                writer.add_scalar(k, v, global_step)
+            hier = f" lambda={b_hier.lam:.1f} xi={b_hier.xi:.2f} |B_hier|={len(b_hier)}" if b_hier is not None else ""
+            last = "-" if stats["last_eval"] is None else round(stats["last_eval"], 2)
+            print(f"global_step={global_step} SPS={sps} episodes={stats['ep_count']} c={ise.c:.2f}{hier} "
+                  f"eval/success_rate={last}", flush=True)
+
+        # TRY NOT TO MODIFY: checkpoint at an episode end (atomic write: a crash keeps the last good one)
+        if need_reset and (stop or args.checkpoint_freq and global_step - last_ckpt_step >= args.checkpoint_freq):
+            torch.save({"args": {**vars(args), "algo": ALGO}, "global_step": global_step, "eval_rows": eval_rows,
+                        "stats": stats, "parts": {k: p.state_dict() for k, p in parts.items() if p is not None},
+                        "rng": rng_state(env, rngs)}, ckpt_path + ".tmp")
+            os.replace(ckpt_path + ".tmp", ckpt_path)
+            last_ckpt_step = global_step
+            if stop:
+                writer.close(), eval_file.close()
+                print(f"stopped at global_step={global_step}; resume with:\n  python {sys.argv[0]} --resume {ckpt_path}")
+                sys.exit(128 + stop[0])
+            # a resumed run starts from fresh envs; so does this one (PyBullet keeps solver state across resets)
+            action_rng = env.action_space.np_random.bit_generator.state
+            env.close(), eval_env.close()
+            env, eval_env = make_envs()
+            env.action_space.np_random.bit_generator.state = action_rng
 
     wall = time.time() - start_time
-    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:  # null where no evaluation ran: strict JSON
         json.dump({"global_step": args.total_timesteps, "best_success_rate": stats["best_eval"],
                    "last_success_rate": stats["last_eval"], "episodes": stats["ep_count"],
                    "wall_time_s": wall, "sps": (args.total_timesteps - start_step + 1) / wall}, f, indent=2)
     if args.save_model:
-        model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
-        torch.save((actor.state_dict(), qf.state_dict()), model_path)
-        print(f"model saved to {model_path}")
-    eval_file.close()
-    env.close()
-    eval_env.close()
-    writer.close()
+        torch.save((actor.state_dict(), qf.state_dict()), os.path.join(run_dir, f"{args.exp_name}.cleanrl_model"))
+    eval_file.close(), env.close(), eval_env.close(), writer.close()

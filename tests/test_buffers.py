@@ -355,8 +355,6 @@ def test_her_state_check_object_moved_in_xy():
     assert not moved(still[:3] + [[0.106, 0.206, 0.02]], final=[0.3, 0.3, 0.02])  # 0.0085 in x-y
     assert not moved(still[:3] + [[0.1, 0.2, 0.5]], final=[0.1, 0.2, 0.5])  # lifted only: z does not count
     assert not moved(still, final=[0.5, 0.5, 0.02])  # a move in the last step only: the authors' test misses it
-    with pytest.raises(ValueError, match="min_move"):
-        moved(still, final=still[0], min_move=-0.1)
 
 
 def test_episode_state_dict_round_trip_mid_episode():
@@ -423,7 +421,7 @@ def test_lambda_predefined_profiles_saturate_at_z_sat(kind, expected):
 
 
 def test_lambda_ama_matches_hand_computed_sequence():
-    buf = hier(lambda_mode="ama", ama_lambda0=-50, ama_lambda_max=-10, ama_M=10, ama_w=3)
+    buf = hier(lambda_mode="ama", ama_lambda0=-50, ama_lambda_max=-10, ama_m=10, ama_w=3)
     ep = make_episode(T=2)
     returns = [-50, -40, -45, -30, -5, -20, 0]
     expected_lam = [-50, -50, -50, 10 - 45, 10 - 115 / 3, 10 - 80 / 3, -10]  # last: min(-10, 10-55/3)

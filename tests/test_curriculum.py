@@ -105,7 +105,7 @@ def test_control_updates_every_episode_after_w():
 
 
 def test_control_adaptive_psi_from_eval_history():
-    cur = ISECurriculum("control-adaptive", 1000, w=2, Delta=0.2, psi_max=0.9, eval_w=3)
+    cur = ISECurriculum("control-adaptive", 1000, w=2, psi_shift=0.2, psi_max=0.9, eval_w=3)
     assert cur.psi_j == pytest.approx(0.2)  # no evaluation yet: Delta + 0
     assert feed(cur, [0, 0, 1]) == pytest.approx([0.0, 0.0, 0.01])  # j = 3 > 2: mean .5 >= .2
     for rate, psi_j in [(0.5, 0.7), (0.9, 0.9), (1.0, 0.9), (0.0, 0.2 + 1.9 / 3)]:  # psi_max caps at 0.9
@@ -128,7 +128,7 @@ def test_control_adaptive_psi_from_eval_history():
     ({"psi_low": 0.9, "psi_high": 0.5}, "--ise-psi-low"),
     ({"delta": 0.0}, "--ise-delta"), ({"delta": 2.0}, "--ise-delta"),
     ({"w": 0}, "--ise-w"), ({"w": 2.5}, "--ise-w"), ({"eval_w": 0}, "--ise-eval-w"),
-    ({"psi": 1.2}, "--ise-psi"), ({"Delta": -1.0}, "--ise-psi-shift"), ({"psi_max": 2.0}, "--ise-psi-max"),
+    ({"psi": 1.2}, "--ise-psi"), ({"psi_shift": -1.0}, "--ise-psi-shift"), ({"psi_max": 2.0}, "--ise-psi-max"),
 ])
 def test_bad_parameters_name_the_flag(kwargs, flag):
     args = {"mode": "self-paced", "total_timesteps": 1000, **kwargs}

@@ -55,13 +55,14 @@ def test_sigterm_checkpoint_then_resume_is_exact(agent, uninterrupted, tmp_path)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
-    assert "resume with" in out and "--resume" in out
     ckpt_path = os.path.join(tmp_path, "cut", "checkpoint.pt")
+    assert f"resume with:\n  python {os.path.join(ROOT, agent)} --resume {ckpt_path}\n" in out  # the short form
     ckpt = torch.load(ckpt_path, weights_only=False)
     assert 300 <= ckpt["global_step"] < 700  # stopped at the end of the episode that was running
     assert not os.path.exists(os.path.join(tmp_path, "cut", "summary.json"))
 
-    proc2, run_dir = run_script(agent, ARGS + ["--resume", ckpt_path], tmp_path, run_name="ignored")
+    # --resume alone (run_script adds only placement flags): the configuration comes from the checkpoint
+    proc2, run_dir = run_script(agent, ["--resume", ckpt_path], tmp_path, run_name="ignored")
     assert proc2.returncode == 0, proc2.stderr[-3000:]
     assert run_dir != os.path.join(tmp_path, "cut") and not os.path.exists(run_dir)  # appends to its own folder
     assert read_eval(os.path.join(tmp_path, "cut")) == uninterrupted[0]
@@ -136,7 +137,7 @@ def test_missing_or_corrupt_checkpoint(agent, checkpoint, content, tmp_path):
 
 def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(agent, tmp_path):
     """A huge critic learning rate overflows Q within a few updates: the run stops and names step and loss."""
-    args = TINY + ["--env-id", "FetchPush-v4", "--q-lr", "1e30", "--learning-starts", "200", "--checkpoint-freq",
+    args = TINY + ["--env-id", "FetchPush-v4", "--q-lr", "1e30", "--learning-starts", "210", "--checkpoint-freq",
                    "100", "--total-timesteps", "600", "--eval-freq", "600"]
     proc, run_dir = run_script(agent, args, tmp_path)
     assert proc.returncode != 0

@@ -41,6 +41,7 @@ plt.switch_backend("Agg")
 START_MARKER, END_MARKER = "<!-- results:start -->", "<!-- results:end -->"
 SIDE_START, SIDE_END = "<!-- side-by-side:start -->", "<!-- side-by-side:end -->"
 METRICS = {"iqm": "IQM", "mean": "Mean", "median": "Median", "og": "OG"}
+CI = ("", "_lo", "_hi")  # the columns of an estimate x: x, x_lo, x_hi (point, 95% CI)
 SIDE_SCORES = {"best": "best success", "auc": "mean success over the evaluations (AUC)"}
 PAPER = pd.read_csv(os.path.join(HERE, "paper_results.csv"), comment="#")
 PAPER_STEPS, PAPER_SEEDS = 500_000, 10
@@ -85,10 +86,8 @@ def load_runs(roots, need="args.json"):
             notes.append(f"skipped `{d}`: eval.csv has no evaluation rows yet")
             continue
         ev["run"], ev["env_id"], ev["config"] = d, str(args.get("env_id", "unknown-env")), labels.run_label(args)
-        ev["seed"], ev["finished"] = (
-            pd.to_numeric(args.get("seed"), errors="coerce"),
-            os.path.isfile(f"{d}/summary.json"),
-        )
+        ev["seed"] = pd.to_numeric(args.get("seed"), errors="coerce")
+        ev["finished"] = os.path.isfile(os.path.join(d, "summary.json"))
         frames.append(ev)
     if not frames:
         return pd.DataFrame(columns=["run", "env_id", "config", "seed", "global_step", "success_rate"]), notes
@@ -143,7 +142,7 @@ def intervals(scores, func, reps, seed):
 
 def estimates(est, keys=METRICS):
     """{key: point, key_lo: low, key_hi: high} from an intervals() entry."""
-    return {k + s: float(est[i, j]) for j, k in enumerate(keys) for i, s in enumerate(("", "_lo", "_hi"))}
+    return {k + s: float(est[i, j]) for j, k in enumerate(keys) for i, s in enumerate(CI)}
 
 
 def _metric_fn(median):
@@ -428,7 +427,7 @@ def md_table(df):
 
 def _est(t, k):
     """'point [low, high]' of estimate ``k`` in every row of ``t`` (a DataFrame, or a dict: one row)."""
-    rows = zip(*(np.atleast_1d(t[k + s]) for s in ("", "_lo", "_hi")))
+    rows = zip(*(np.atleast_1d(t[k + s]) for s in CI))
     return [f"{p:.3f} [{lo:.3f}, {hi:.3f}]" for p, lo, hi in rows]
 
 
@@ -574,16 +573,12 @@ def side_by_side(sources, reps, seed):
         for name in [n for n in names if n in set(runs.source)]:
             g = runs[runs.source == name]
             est = intervals({k: g[[k]].to_numpy() for k in SIDE_SCORES}, metrics.aggregate_iqm, reps, seed)
-            rows[name] = {
-                "n_runs": len(g),
-                **{k + s: v for k, e in est.items() for s, v in zip(("", "_lo", "_hi"), e[:, 0])},
-            }
+            rows[name] = {"n_runs": len(g), **{k + s: e[i, 0] for k, e in est.items() for i, s in enumerate(CI)}}
+        ref = rows.get(names[0])
         for name, row in rows.items():
-            ref = rows.get(names[0])
             row["agrees"] = None if ref is None or name == names[0] else all(_overlap(row, ref, k) for k in SIDE_SCORES)
-        entries.append(
-            {"env_id": env, "config": config, "budget": budget, "rows": rows, "left_out": left_out, "evals": cut}
-        )
+        entry = {"env_id": env, "config": config, "budget": budget, "rows": rows, "left_out": left_out}
+        entries.append({**entry, "evals": cut})
     return {"sources": names, "entries": entries}
 
 
@@ -593,9 +588,8 @@ def plot_side_by_side(side, out, reps, seed):
         e["image"] = f"side_by_side_{_safe_name(e['env_id'])}_{_safe_name(e['config'])}.png"
         groups = dict(tuple(e["evals"].groupby("source")))
         title = f"{e['env_id']}, {e['config']}: evaluation success rate (mean, 95% bootstrap CI)"
-        plot_curves(
-            {n: groups[n] for n in side["sources"] if n in groups}, title, os.path.join(out, e["image"]), reps, seed
-        )
+        groups = {n: groups[n] for n in side["sources"] if n in groups}
+        plot_curves(groups, title, os.path.join(out, e["image"]), reps, seed)
 
 
 def render_side_by_side(side, image_prefix=""):
@@ -603,17 +597,15 @@ def render_side_by_side(side, image_prefix=""):
     verdict = {True: "agrees", False: "differs", None: "-"}
     for e in side["entries"]:
         for name, r in e["rows"].items():
-            cols = {
-                "env": e["env_id"],
-                "config": e["config"],
-                "code": name,
-                "runs": r["n_runs"],
-                "budget": f"{e['budget']:,}",
-            }
-            cols.update({f"IQM of {v} [95% CI]": _est(r, k)[0] for k, v in SIDE_SCORES.items()})
-            rows.append(
-                {**cols, f"against {ref} (both CIs overlap)": verdict[r["agrees"]] if name != ref else "reference"}
+            cols = {"env": e["env_id"], "config": e["config"], "code": name, "runs": r["n_runs"]}
+            cols.update(
+                {
+                    "budget": f"{e['budget']:,}",
+                    **{f"IQM of {v} [95% CI]": _est(r, k)[0] for k, v in SIDE_SCORES.items()},
+                }
             )
+            cols[f"against {ref} (both CIs overlap)"] = "reference" if name == ref else verdict[r["agrees"]]
+            rows.append(cols)
     lines = md_table(pd.DataFrame(rows))
     for e in side["entries"]:
         if e["left_out"]:
@@ -636,9 +628,7 @@ def main(argv=None):
     p.add_argument("--readme", help="README whose text between the results markers is replaced with the report")
     p.add_argument("--pair", action="append", metavar="'X vs Y'", help="probability-of-improvement pair (repeatable)")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
-    p.add_argument(
-        "--side-by-side", nargs="+", default=[], metavar="NAME=DIR", help="code bases' runs, the first the reference"
-    )
+    p.add_argument("--side-by-side", nargs="+", default=[], metavar="NAME=DIR", help="code bases' runs, 1st: reference")
     a = p.parse_args(argv)
     try:
         if a.readme:  # fail before any work if the markers are missing
@@ -649,14 +639,10 @@ def main(argv=None):
         sources = [tuple(x.split("=", 1)) for x in a.side_by_side]
         pairs = [tuple(x.strip() for x in text.split(" vs ")) for text in a.pair or []]
         if any(len(x) != 2 or not all(x) for x in sources + pairs):
-            raise ReportError(
-                f"expected --pair 'X vs Y' and --side-by-side NAME=DIR, got {a.pair} and {a.side_by_side}"
-            )
+            raise ReportError(f"expected --pair 'X vs Y' and --side-by-side NAME=DIR, got {a.pair}, {a.side_by_side}")
         evals, notes = load_runs(a.results_dirs)
         if evals.empty:
-            raise ReportError(
-                f"no runs found: no folder with eval.csv (with rows) and args.json under {a.results_dirs}"
-            )
+            raise ReportError(f"no runs found: no folder with eval.csv (with rows) and args.json in {a.results_dirs}")
         summary = build_summary(evals, a.metric, a.reps, a.seed, pairs or None, notes)
         os.makedirs(a.out, exist_ok=True)
         if not a.no_plots:

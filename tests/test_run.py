@@ -217,32 +217,10 @@ def test_extra_may_not_set_runner_flags(tmp_path):
 
 def test_print_commands_parse_back_to_the_argv(tmp_path, capsys):
     results = tmp_path / "res"
-    rc = run.main(
-        [
-            "--env-ids",
-            "PandaSlide-v3",
-            "--configs",
-            "HiER+ [HER]",
-            "Baseline",
-            "--seeds",
-            "7",
-            "--total-timesteps",
-            "3000",
-            "--eval-freq",
-            "1000",
-            "--eval-episodes",
-            "5",
-            "--checkpoint-freq",
-            "1000",
-            "--results",
-            str(results),
-            "--python",
-            "/usr/bin/python3",
-            "--extra",
-            "--learning-starts 500 --buffer-size '100 000'",
-            "--print-commands",
-        ]
-    )
+    argv = shlex.split("--env-ids PandaSlide-v3 --configs 'HiER+ [HER]' Baseline --seeds 7 --total-timesteps 3000")
+    argv += shlex.split("--eval-freq 1000 --eval-episodes 5 --checkpoint-freq 1000 --python /usr/bin/python3")
+    argv += ["--results", str(results), "--extra", "--learning-starts 500 --buffer-size '100 000'", "--print-commands"]
+    rc = run.main(argv)
     assert rc == 0
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 2
@@ -290,32 +268,7 @@ def test_print_commands_parse_back_to_the_argv(tmp_path, capsys):
     (results / name / "summary.json").write_text("{}")
     other = results / "sac_hier__PandaSlide-v3__baseline__s7"
     (other / "checkpoint.pt").write_text("x")
-    run.main(
-        [
-            "--env-ids",
-            "PandaSlide-v3",
-            "--configs",
-            "HiER+ [HER]",
-            "Baseline",
-            "--seeds",
-            "7",
-            "--total-timesteps",
-            "3000",
-            "--eval-freq",
-            "1000",
-            "--eval-episodes",
-            "5",
-            "--checkpoint-freq",
-            "1000",
-            "--results",
-            str(results),
-            "--python",
-            "/usr/bin/python3",
-            "--extra",
-            "--learning-starts 500 --buffer-size '100 000'",
-            "--print-commands",
-        ]
-    )
+    run.main(argv)
     captured = capsys.readouterr()
     lines = captured.out.splitlines()
     assert len(lines) == 1 and shlex.split(lines[0])[-2:] == ["--resume", str(other / "checkpoint.pt")]
@@ -457,43 +410,20 @@ def test_worker_pool_on_fake_scripts(tmp_path, capsys):
     assert log.startswith("fake run") and "resumed from" in log and log.count("fake run") == 2
 
 
+def one_run(tmp_path, script):
+    return (
+        f"--scripts {script} --script-dir {tmp_path} --env-ids E-v0 --configs Baseline --results {tmp_path}/res".split()
+    )
+
+
 def test_exit_zero_without_summary_is_a_failure(tmp_path, capsys):
     (tmp_path / "nosummary.py").write_text("print('ok')\n")
-    rc = run.main(
-        [
-            "--scripts",
-            "nosummary.py",
-            "--script-dir",
-            str(tmp_path),
-            "--env-ids",
-            "E-v0",
-            "--configs",
-            "Baseline",
-            "--seeds",
-            "1",
-            "--results",
-            str(tmp_path / "res"),
-        ]
-    )
-    assert rc == 1 and "no summary.json" in capsys.readouterr().out
+    assert run.main(one_run(tmp_path, "nosummary.py")) == 1 and "no summary.json" in capsys.readouterr().out
 
 
 def test_missing_script_is_an_error(tmp_path):
     with pytest.raises(SystemExit):
-        run.main(
-            [
-                "--scripts",
-                "nope.py",
-                "--script-dir",
-                str(tmp_path),
-                "--env-ids",
-                "E-v0",
-                "--configs",
-                "Baseline",
-                "--results",
-                str(tmp_path / "res"),
-            ]
-        )
+        run.main(one_run(tmp_path, "nope.py"))
 
 
 SLOW = textwrap.dedent("""

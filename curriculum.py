@@ -78,11 +78,11 @@ class ISECurriculum:
         for flag, value in (("--ise-psi-low", psi_low), ("--ise-psi-high", psi_high), ("--ise-psi", psi),
                             ("--ise-psi-shift", psi_shift), ("--ise-psi-max", psi_max)):
             _check(0.0 <= value <= 1.0, f"{flag} must be in [0, 1], got {value}")
-        _check(psi_low <= psi_high, f"--ise-psi-low ({psi_low}) must be <= --ise-psi-high ({psi_high})")
+        _check(psi_low <= psi_high, f"--ise-psi-low must be <= --ise-psi-high, got {psi_low} > {psi_high}")
         delta = DEFAULT_DELTA.get(mode) if delta is None else delta  # None for modes that do not use it
         _check(delta is None or 0.0 < delta <= 1.0, f"--ise-delta must be in (0, 1], got {delta}")
         for flag, value in (("--ise-w", w), ("--ise-eval-w", eval_w)):
-            _check(int(value) == value and value >= 1, f"{flag} must be an integer >= 1, got {value}")
+            _check(int(value) == value and value >= 1, f"{flag} must be >= 1, got {value}")
 
         self.mode, self.total_timesteps = mode, int(total_timesteps)
         self.z_sat, self.profile = float(z_sat), profile

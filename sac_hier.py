@@ -522,7 +522,7 @@ if __name__ == "__main__":
             last_ckpt_step = global_step
             if stop:
                 writer.close(), eval_file.close()
-                print(f"stopped at global_step={global_step}; resume with:\n  python {sys.argv[0]} --resume {ckpt_path}")
+                print(f"stopped at step {global_step}; resume with:\n  python {sys.argv[0]} --resume {ckpt_path}")
                 sys.exit(128 + stop[0])
             # a resumed run starts from fresh envs; so does this one (PyBullet keeps solver state across resets)
             action_rng = env.action_space.np_random.bit_generator.state

@@ -3,6 +3,8 @@ import pytest
 
 from conftest import read_eval, run_script
 
+pytestmark = pytest.mark.slow  # real scripts on real envs, seconds to minutes each
+
 
 @pytest.mark.parametrize("seed", ["1"])
 def test_reach_is_learned_within_20k_steps(agent, seed, tmp_path):

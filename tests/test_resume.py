@@ -9,6 +9,8 @@ import torch
 
 from conftest import ROOT, TINY, read_eval, run_script
 
+pytestmark = pytest.mark.slow  # real scripts on real envs, seconds to minutes each
+
 # FetchPush-v4 (MuJoCo): its state after a reset is a function of the reset seed alone, so a resume from any
 # checkpoint is exact. PyBullet keeps solver state across resets that no API restores: a run rebuilds its envs
 # after each periodic checkpoint, so a crash-resume on panda-gym is exact too (tested below); a resume from the

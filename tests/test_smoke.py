@@ -6,6 +6,8 @@ import pytest
 
 from conftest import TINY, read_eval, run_script
 
+pytestmark = pytest.mark.slow  # real scripts on real envs, seconds to minutes each
+
 FAMILIES = ["PandaSlide-v3", "FetchSlide-v4", "PointMaze-S-v3"]
 ISE_MODES = ["predefined", "self-paced", "control", "control-adaptive"]
 TB_TAGS = ["eval/success_rate", "eval/mean_return", "charts/episodic_return", "charts/success_rate", "charts/SPS",

@@ -1,11 +1,15 @@
 """Bad input exits non-zero with a message naming the flag, before any training starts (no run folder).
-The cases are the rows of the README's table of checks, so the table and the scripts cannot drift apart."""
+The cases are the rows of the README's table of checks, so the table and the scripts cannot drift apart.
+Rows that Args checks (tyro's types and choices, Args.__post_init__) are tested in-process; the others (the
+env, the components) run the script."""
 import importlib.util
 import os
 import re
 import shlex
+import sys
 
 import pytest
+import tyro
 
 from conftest import ROOT, run_script
 
@@ -22,14 +26,13 @@ def readme_rows():
 
 
 ROWS = readme_rows()
+IDS = [" ".join(r[0]) for r in ROWS]
 AGENT_ROWS = {"sac_hier.py": [(["--alpha", "-1"], "--alpha must be >= 0")],
               "td3_hier.py": [(["--policy-frequency", "0"], "--policy-frequency must be >= 1"),
                               (["--noise-clip", "-1"], "--noise-clip must be >= 0")],
               "ddpg_hier.py": [(["--exploration-noise", "-1"], "--exploration-noise must be >= 0")]}
-
-
-def test_readme_table_is_complete():
-    assert len(ROWS) >= 30
+OPTIONAL = {"--capture-video": "moviepy", "--track": "wandb"}
+_MODULES = {}
 
 
 def normalise(text):
@@ -37,22 +40,50 @@ def normalise(text):
     return " ".join(re.sub(r"[│╭╮╰╯─]", " ", text).split())
 
 
-def check_refused(agent, argv, message, tmp_path):
+def args_error(agent, argv, capsys):
+    """The message with which parsing argv into the script's Args exits, or None when Args accepts it."""
+    if agent not in _MODULES:
+        spec = importlib.util.spec_from_file_location(agent[:-3], os.path.join(ROOT, agent))
+        _MODULES[agent] = sys.modules[agent[:-3]] = importlib.util.module_from_spec(spec)  # tyro reads its source
+        spec.loader.exec_module(_MODULES[agent])
+    try:
+        tyro.cli(_MODULES[agent].Args, args=argv)
+    except SystemExit as e:
+        return normalise(f"{e.code if isinstance(e.code, str) else ''} {capsys.readouterr().err}")
+    return None
+
+
+def skip_if_installed(argv):
+    for flag, module in OPTIONAL.items():
+        if flag in argv and importlib.util.find_spec(module) is not None:
+            pytest.skip(f"{module} is installed here")
+
+
+def test_readme_table_is_complete():
+    assert len(ROWS) >= 30
+
+
+@pytest.mark.parametrize("argv,message", ROWS, ids=IDS)
+def test_args_refuse_bad_input(agent, argv, message, capsys):
+    skip_if_installed(argv)
+    err = args_error(agent, argv, capsys)
+    if err is None:
+        pytest.skip("checked once the env and the components are built: test_script_refuses_bad_input")
+    assert normalise(message) in err
+
+
+def test_agent_flags(agent, capsys):
+    for argv, message in AGENT_ROWS[agent]:
+        assert normalise(message) in (args_error(agent, argv, capsys) or "")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("argv,message", ROWS, ids=IDS)
+def test_script_refuses_bad_input(agent, argv, message, tmp_path, capsys):
+    skip_if_installed(argv)
+    if args_error(agent, argv, capsys) is not None:
+        pytest.skip("Args refuses it: test_args_refuse_bad_input")
     proc, run_dir = run_script(agent, argv, tmp_path, timeout=120)
     assert proc.returncode != 0
     assert normalise(message) in normalise(proc.stderr), proc.stderr[-2000:]
     assert not os.path.exists(os.path.join(run_dir, "eval.csv"))  # nothing was trained
-
-
-@pytest.mark.parametrize("argv,message", ROWS, ids=[" ".join(r[0]) for r in ROWS])
-def test_bad_input_names_the_flag(agent, argv, message, tmp_path):
-    optional = {"--capture-video": "moviepy", "--track": "wandb"}
-    for flag, module in optional.items():
-        if flag in argv and importlib.util.find_spec(module) is not None:
-            pytest.skip(f"{module} is installed here")
-    check_refused(agent, argv, message, tmp_path)
-
-
-def test_agent_flags(agent, tmp_path):
-    for argv, message in AGENT_ROWS[agent]:
-        check_refused(agent, argv, message, tmp_path)

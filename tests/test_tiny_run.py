@@ -1,0 +1,35 @@
+"""The fast tier's end-to-end run: each script trains HiER+ with HER and PER for a few hundred steps on PandaPush,
+evaluates, checkpoints, and writes eval.csv, args.json and a strict-JSON summary.json."""
+import json
+import os
+import subprocess
+import sys
+
+from conftest import ROOT, TINY, read_eval, run_script
+
+
+def test_tiny_run(agent, tmp_path):
+    args = TINY + ["--env-id", "PandaPush-v3", "--hier", "--per", "--ise", "self-paced", "--checkpoint-freq", "100"]
+    proc, run_dir = run_script(agent, args, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert [r[0] for r in read_eval(run_dir)] == ["global_step", "150", "300"]
+    assert "argv[" not in proc.stdout + proc.stderr  # pybullet's start-up noise is quieted
+    summary = json.loads(open(os.path.join(run_dir, "summary.json")).read(), parse_constant=lambda c: 1 / 0)
+    assert summary["global_step"] == 300 and 0.0 <= summary["best_success_rate"] <= 1.0
+    assert os.path.exists(os.path.join(run_dir, "checkpoint.pt"))
+
+
+def test_no_evaluation_is_null_in_summary_and_warned(agent, tmp_path):
+    proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", "--eval-freq", "1000"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "no evaluation will run" in proc.stderr
+    summary = json.loads(open(os.path.join(run_dir, "summary.json")).read(), parse_constant=lambda c: 1 / 0)
+    assert summary["best_success_rate"] is None and summary["last_success_rate"] is None
+
+
+def test_unwritable_runs_dir_is_a_clear_error(agent, tmp_path):
+    (tmp_path / "file").write_text("not a folder")
+    cmd = [sys.executable, os.path.join(ROOT, agent), *TINY, "--env-id", "PandaPush-v3", "--runs-dir", "file/runs"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=str(tmp_path))
+    assert proc.returncode == 1 and "error: --runs-dir 'file/runs'" in proc.stderr, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr

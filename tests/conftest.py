@@ -22,9 +22,9 @@ def load_benchmark(name):
 
 
 # a tiny, fast budget: small networks and batches, few steps, short evaluations
-TINY = ["--total-timesteps", "300", "--learning-starts", "100", "--random-steps", "100", "--eval-freq", "150", "--eval-episodes", "1",
-        "--batch-size", "32", "--hidden-dim", "32", "--update-every", "25", "--buffer-size", "20000",
-        "--hier-buffer-size", "20000", "--log-freq", "100"]
+TINY = ["--total-timesteps", "300", "--learning-starts", "100", "--random-steps", "100", "--eval-freq", "150",
+        "--eval-episodes", "1", "--batch-size", "32", "--hidden-dim", "32", "--update-every", "25",
+        "--buffer-size", "20000", "--hier-buffer-size", "20000", "--log-freq", "100"]
 
 
 def run_script(script, args, runs_dir, timeout=600, run_name="run"):

@@ -10,8 +10,19 @@ import pytest
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from buffers import (  # noqa: E402
-    HER_STRATEGIES, LAMBDA_MODES, PROFILES, XI_MODES, Batch, Episode, HighlightBuffer,
-    PrioritizedReplayBuffer, ReplayBuffer, SumTree, Window, profile, sample_mixed,
+    HER_STRATEGIES,
+    LAMBDA_MODES,
+    PROFILES,
+    XI_MODES,
+    Batch,
+    Episode,
+    HighlightBuffer,
+    PrioritizedReplayBuffer,
+    ReplayBuffer,
+    SumTree,
+    Window,
+    profile,
+    sample_mixed,
 )
 
 

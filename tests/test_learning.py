@@ -1,6 +1,5 @@
 """Learning test: with a fixed seed the agent + HER solves PandaReach-v3 (eval success >= 0.9) within 20k steps."""
 import pytest
-
 from conftest import read_eval, run_script
 
 pytestmark = pytest.mark.slow  # real scripts on real envs, seconds to minutes each

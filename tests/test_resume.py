@@ -6,7 +6,6 @@ import sys
 
 import pytest
 import torch
-
 from conftest import ROOT, TINY, read_eval, run_script
 
 pytestmark = pytest.mark.slow  # real scripts on real envs, seconds to minutes each

@@ -3,7 +3,6 @@ import json
 import os
 
 import pytest
-
 from conftest import TINY, read_eval, run_script
 
 pytestmark = pytest.mark.slow  # real scripts on real envs, seconds to minutes each
@@ -33,7 +32,8 @@ def test_headline_short_budget(agent, env_id, tmp_path):
     assert rows[0] == ["global_step", "success_rate", "mean_return", "mean_length"]
     assert [int(r[0]) for r in rows[1:]] == [1000, 2000, 3000]
     for r in rows[1:]:
-        assert 0.0 <= float(r[1]) <= 1.0 and float(r[2]) <= 0.0 and 1 <= float(r[3]) <= (500 if "Maze" in env_id else 50)
+        assert 0.0 <= float(r[1]) <= 1.0 and float(r[2]) <= 0.0
+        assert 1 <= float(r[3]) <= (500 if "Maze" in env_id else 50)
     saved = json.load(open(os.path.join(run_dir, "args.json")))
     assert saved["env_id"] == env_id and saved["hier"] and saved["her"] and saved["ise"] == "self-paced"
     horizon = 500 if "Maze" in env_id else 50

@@ -10,7 +10,6 @@ import sys
 
 import pytest
 import tyro
-
 from conftest import ROOT, run_script
 
 

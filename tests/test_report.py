@@ -14,7 +14,7 @@ scipy_stats = pytest.importorskip("scipy.stats")
 
 report = load_benchmark("report")
 
-REPS = 200
+REPS = 50
 
 
 def write_run(

@@ -264,11 +264,11 @@ if __name__ == "__main__":
             sys.exit(f"error: --resume {args.resume!r}: no such checkpoint file")
         try:
             ckpt = torch.load(args.resume, map_location="cpu", weights_only=False)
+            if (saved_algo := ckpt["args"]["algo"]) != ALGO:
+                sys.exit(f"error: --resume {args.resume!r}: written by {saved_algo}_hier.py, not {ALGO}_hier.py")
             saved = Args(**{f.name: ckpt["args"][f.name] for f in fields(Args)})
         except Exception as e:  # truncated or foreign
             sys.exit(f"error: --resume {args.resume!r} is not a readable checkpoint ({type(e).__name__}: {e})")
-        if ckpt["args"]["algo"] != ALGO:
-            sys.exit(f"error: --resume {args.resume!r}: written by {ckpt['args']['algo']}_hier.py, not {ALGO}_hier.py")
         args = tyro.cli(Args, default=replace(saved, resume=args.resume))
         diff = [f"--{k.replace('_', '-')}: checkpoint {v!r}, now {getattr(args, k)!r}"
                 for k, v in asdict(saved).items() if k not in RESUME_MAY_CHANGE and getattr(args, k) != v]
@@ -451,7 +451,7 @@ if __name__ == "__main__":
             success = bool(info[success_key])
             for k, v in (("episodic_return", episode.ret), ("episodic_length", len(episode)),
                          ("success_rate", success)):
-                writer.add_scalar(f"charts/{k}", v, global_step)
+                writer.add_scalar(f"charts/{k}", float(v), global_step)
             ise.update(success, global_step)  # line 19: update c_j (applied at the reset)
             stats["ep_count"] += 1
             episode.clear()  # line 20

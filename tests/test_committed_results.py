@@ -15,12 +15,15 @@ pytest.importorskip("matplotlib", reason="benchmark deps not installed: pip inst
 report = load_benchmark("report")
 RUNS = os.path.join("benchmarks", "results", "runs")
 START, END = report.START_MARKER, report.END_MARKER
+# the README's side-by-side command (section "Side by side with the authors' code")
+SIDE_BY_SIDE = ["authors' code=benchmarks/results/authors", "ours=benchmarks/results/paper-protocol",
+                "ours before the protocol defaults=benchmarks/results/runs/push"]
 
 
-def results_block(path):
+def results_block(path, start=START, end=END):
     text = open(path).read()
-    assert text.count(START) == 1 and text.count(END) == 1, f"{path}: one pair of results markers expected"
-    block = text[text.index(START) + len(START) : text.index(END)]
+    assert text.count(start) == 1 and text.count(end) == 1, f"{path}: one pair of {start} markers expected"
+    block = text[text.index(start) + len(start) : text.index(end)]
     # image links depend on where the README lies relative to the figures; --no-plots drops them
     return [line for line in block.splitlines() if line.strip() and not line.startswith("![")]
 
@@ -41,12 +44,16 @@ def test_readme_results_block_is_the_report_of_committed_runs(tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text(open(os.path.join(ROOT, "README.md")).read())
     out = tmp_path / "out"
-    cmd = [sys.executable, "benchmarks/report.py", RUNS, "--out", str(out), "--readme", str(readme), "--no-plots"]
+    cmd = [sys.executable, "benchmarks/report.py", RUNS, "--out", str(out), "--readme", str(readme), "--no-plots",
+           "--side-by-side", *SIDE_BY_SIDE]
     subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
     assert results_block(readme) == results_block(os.path.join(ROOT, "README.md")), (
         "README results block is stale: rerun python benchmarks/report.py benchmarks/results/runs "
-        "--out benchmarks/results/report --readme README.md"
+        "--out benchmarks/results/report --readme README.md --side-by-side ... (README, 'Side by side')"
     )
+    side = (report.SIDE_START, report.SIDE_END)
+    assert results_block(readme, *side) == results_block(os.path.join(ROOT, "README.md"), *side), (
+        "README side-by-side block is stale: rerun the report command of the README's side-by-side section")
     committed = os.path.join(ROOT, "benchmarks", "results", "report", "summary.json")
     strict = json.load(open(committed), parse_constant=lambda c: pytest.fail(f"{c} in {committed}: not strict JSON"))
     assert strict == json.load(open(out / "summary.json")), f"{committed} is stale: rerun the command above"

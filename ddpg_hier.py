@@ -3,6 +3,7 @@
 # Learning Agents", IEEE Access 2024. The training loop below is Algorithm 1 (HiER+), line by line.
 #   python ddpg_hier.py --env-id PandaSlide-v3 --hier --ise self-paced      # HiER+ [HER]
 import csv
+import fcntl
 import importlib.util
 import json
 import os
@@ -58,7 +59,7 @@ class Args:
     q_lr: float = 1e-3  # the learning rate of the Q network optimizer
     hidden_dim: int = 256  # width of the 3 hidden layers of the actor and each critic
     exploration_noise: float = 0.1  # std of the Gaussian exploration noise (in units of the action scale)
-    eval_freq: int = 10_000  # env steps between evaluations (on a separate env with the unchanged mu_0, c = 1)
+    eval_freq: int = 10_000  # env steps between evaluations, and one at the end (separate env, unchanged mu_0: c = 1)
     eval_episodes: int = 100  # deterministic episodes per evaluation
     log_freq: int = 1000  # env steps between progress prints and SPS / loss logs
 
@@ -108,7 +109,8 @@ class Args:
     ise_psi_shift: float = 0.2  # Delta of Eq. 7: shift over the mean eval success rate (control-adaptive)
     ise_psi_max: float = 0.9  # psi_max of Eq. 7 (control-adaptive)
     ise_eval_w: int = 3  # control-adaptive: number of last eval success rates averaged in Eq. 7
-
+    may_change_on_resume = ("resume checkpoint_freq runs_dir run_name threads cuda track wandb_project_name "
+                            "wandb_entity capture_video save_model log_freq").split()  # not a flag: placement, logging
 
     def __post_init__(self):  # bad input exits naming the flag, before anything starts (components check their own)
         rules = ((">= 1", lambda v: v >= 1, "total_timesteps batch_size buffer_size hier_buffer_size update_every "
@@ -127,6 +129,7 @@ class Args:
         if bad:
             sys.exit("error: " + "\nerror: ".join(bad))
 
+
 def make_env(env_id, seed, success_ends, ise=False, video_dir=None):
     """One goal-conditioned env; E2H-ISE wraps the training env only (evaluation keeps mu_0, c = 1)."""
     with curriculum.quiet():  # pybullet prints its argv when a panda-gym env connects
@@ -138,13 +141,7 @@ def make_env(env_id, seed, success_ends, ise=False, video_dir=None):
     if ise:
         env = curriculum.E2HISEWrapper(env)
     env.action_space.seed(seed)
-    env.observation_space.seed(seed)
     return env
-
-
-def flat(o):
-    """Network input: concat(observation, desired_goal)."""
-    return np.concatenate([o["observation"], o["desired_goal"]]).astype(np.float32)
 
 
 class QNetwork(nn.Module):
@@ -154,8 +151,7 @@ class QNetwork(nn.Module):
     def __init__(self, obs_dim, act_dim, hidden_dim, n_critics=1):
         super().__init__()
         sizes = [obs_dim + act_dim, hidden_dim, hidden_dim, hidden_dim, 1]
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
+        self.weights, self.biases = nn.ParameterList(), nn.ParameterList()
         for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
             bound = 1.0 / np.sqrt(fan_in)  # the init of nn.Linear
             self.weights.append(nn.Parameter(torch.empty(n_critics, fan_in, fan_out).uniform_(-bound, bound)))
@@ -165,12 +161,9 @@ class QNetwork(nn.Module):
         """Q values of shape (n_critics, batch). detach=True: no gradient into the critic's weights."""
         h = torch.cat([x, a], -1).unsqueeze(0).expand(len(self.weights[0]), -1, -1)
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            if detach:
-                w, b = w.detach(), b.detach()
-            h = torch.baddbmm(b, h, w)
-            if i < len(self.weights) - 1:
-                h = torch.relu(h)
-        return h.squeeze(-1)
+            h = torch.baddbmm(b.detach(), h, w.detach()) if detach else torch.baddbmm(b, h, w)
+            h = torch.relu(h) if i < len(self.weights) - 1 else h
+        return h.squeeze(-1)  # q[i] is critic i
 
 
 class Actor(nn.Module):
@@ -178,11 +171,8 @@ class Actor(nn.Module):
 
     def __init__(self, obs_dim, act_dim, hidden_dim, action_space, exploration_noise):
         super().__init__()
-        self.net = nn.Sequential(
-            nn.Linear(obs_dim, hidden_dim), nn.ReLU(),
-            nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
-            nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
-        )
+        self.net = nn.Sequential(nn.Linear(obs_dim, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, hidden_dim),
+                                 nn.ReLU(), nn.Linear(hidden_dim, hidden_dim), nn.ReLU())  # 3 hidden layers
         self.fc_mu = nn.Linear(hidden_dim, act_dim)
         high, low = action_space.high, action_space.low
         self.register_buffer("action_scale", torch.tensor((high - low) / 2.0, dtype=torch.float32))
@@ -193,8 +183,10 @@ class Actor(nn.Module):
         return torch.tanh(self.fc_mu(self.net(x))) * self.action_scale + self.action_bias
 
     @torch.no_grad()
-    def act(self, x, deterministic=False):
+    def act(self, o, deterministic=False):
         """The env action for one observation: mu plus Gaussian exploration noise, or mu for evaluation."""
+        x = torch.as_tensor(np.concatenate([o["observation"], o["desired_goal"]]), dtype=torch.float32,
+                            device=self.action_bias.device)  # the input: concat(observation, desired_goal)
         action = self(x.unsqueeze(0))[0]
         if not deterministic:
             action = action + torch.randn_like(action) * self.action_scale * self.exploration_noise
@@ -203,39 +195,24 @@ class Actor(nn.Module):
         return action.cpu().numpy()
 
 
-def reset_seed(rng):
-    """A seed for every reset: panda-gym reseeds its task from OS entropy on reset(seed=None)."""
-    return int(rng.integers(2**31))
-
-
-def evaluate(actor, eval_env, n_episodes, success_key, device, rng, b_hier=None, episode=None, global_step=0):
-    """Deterministic episodes on the separate c = 1 env (Algorithm 1 lines 32-34).
-    Success = the last step of the episode reports success. Given b_hier (authors' protocol), every episode,
-    recorded in the spare episode buffer `episode`, is offered to B_hier with the same lambda test."""
+def evaluate(actor, eval_env, n_episodes, success_key, rng, episode, b_hier=None, global_step=0):
+    """Deterministic episodes on the c = 1 env (Algorithm 1 lines 32-34); success: the last step's. Given b_hier
+    (authors' protocol), each episode, recorded in the spare buffer `episode`, is offered to B_hier (lambda test)."""
     results = []  # (success, return, length) per episode
     for _ in range(n_episodes):
-        o, _ = eval_env.reset(seed=reset_seed(rng))
-        done, ret, length, info = False, 0.0, 0, {}
+        o, _ = eval_env.reset(seed=int(rng.integers(2**31)))
+        done = False
         while not done:
-            action = actor.act(torch.as_tensor(flat(o), device=device), deterministic=True)
+            action = actor.act(o, deterministic=True)
             next_o, r, terminated, truncated, info = eval_env.step(action)
-            if b_hier is not None:
-                episode.add(o["observation"], o["achieved_goal"], o["desired_goal"], action, r,
-                            next_o["observation"], next_o["achieved_goal"], terminated)
-            o = next_o
-            ret, length, done = ret + float(r), length + 1, terminated or truncated
+            episode.add(o["observation"], o["achieved_goal"], o["desired_goal"], action, r,
+                        next_o["observation"], next_o["achieved_goal"], terminated)
+            o, done = next_o, terminated or truncated
         if b_hier is not None:
             b_hier.store_episode(episode.transitions(), episode.ret, global_step)  # lambda < R, as in training
-            episode.clear()
-        results.append((float(info[success_key]), ret, length))
+        results.append((float(info[success_key]), episode.ret, len(episode)))
+        episode.clear()
     return tuple(float(x) for x in np.mean(results, axis=0))
-
-
-# Runs that survive: a checkpoint holds everything the rest of the run depends on, written at an episode end
-# (before the next reset, so the envs hold nothing but their seeds); a resumed run gives the same eval.csv.
-# Only these flags may differ on resume: placement and logging.
-RESUME_MAY_CHANGE = {"resume", "checkpoint_freq", "runs_dir", "run_name", "threads", "cuda", "track",
-                     "wandb_project_name", "wandb_entity", "capture_video", "save_model", "log_freq"}
 
 
 def rng_state(env, rngs, state=None):
@@ -243,21 +220,16 @@ def rng_state(env, rngs, state=None):
     gens = {**rngs, "action_space": env.action_space.np_random}
     if state is None:
         return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
-                **{k: g.bit_generator.state for k, g in gens.items()}}
+                "cuda": torch.cuda.get_rng_state_all(), **{k: g.bit_generator.state for k, g in gens.items()}}
     random.setstate(state["python"]), np.random.set_state(state["numpy"]), torch.set_rng_state(state["torch"])
-    if state["cuda"] is not None and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
+    torch.cuda.set_rng_state_all(state["cuda"])
     for k, g in gens.items():
         g.bit_generator.state = state[k]
 
 
 if __name__ == "__main__":
-    args = tyro.cli(Args)
-    ckpt = None
-    if args.resume:  # the saved configuration; the flags given now on top of it (refused if they change it)
-        if not os.path.isfile(args.resume):
-            sys.exit(f"error: --resume {args.resume!r}: no such checkpoint file")
+    args, ckpt = tyro.cli(Args), None
+    if args.resume:  # the saved configuration; the flags given now on top of it, refused unless placement or logging
         try:
             ckpt = torch.load(args.resume, map_location="cpu", weights_only=False)
             if (saved_algo := ckpt["args"]["algo"]) != ALGO:
@@ -267,13 +239,9 @@ if __name__ == "__main__":
             sys.exit(f"error: --resume {args.resume!r} is not a readable checkpoint ({type(e).__name__}: {e})")
         args = tyro.cli(Args, default=replace(saved, resume=args.resume))
         diff = [f"--{k.replace('_', '-')}: checkpoint {v!r}, now {getattr(args, k)!r}"
-                for k, v in asdict(saved).items() if k not in RESUME_MAY_CHANGE and getattr(args, k) != v]
+                for k, v in asdict(saved).items() if k not in Args.may_change_on_resume and getattr(args, k) != v]
         if diff:
             sys.exit("error: --resume refuses a changed configuration:\n  " + "\n  ".join(diff))
-
-    if args.eval_freq > args.total_timesteps:
-        print(f"warning: --eval-freq {args.eval_freq} > --total-timesteps {args.total_timesteps}: no evaluation "
-              "will run", file=sys.stderr)
 
     # TRY NOT TO MODIFY: the envs, resolved defaults (recorded in args.json), the components
     run_name = args.run_name or f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
@@ -295,11 +263,9 @@ if __name__ == "__main__":
     resolved = {"gamma": 1.0 if curriculum.env_family(env) == "maze" else 0.95, "hier_lambda_start": -float(H),
                 "hier_lambda_end": -H / 5.0, "hier_ama_lambda0": -float(H), "hier_ama_lambda_max": -H / 5.0,
                 "hier_xi_mode": "prioritized" if args.per else "fix"}  # gamma 1 on the mazes: paper, Section V-E
-    for k, v in resolved.items():
-        setattr(args, k, v if getattr(args, k) is None else getattr(args, k))
-    obs_space = env.observation_space
-    goal_dim, act_dim = obs_space["desired_goal"].shape[0], env.action_space.shape[0]
-    obs_dim = obs_space["observation"].shape[0] + goal_dim
+    args = replace(args, **{k: v for k, v in resolved.items() if getattr(args, k) is None})
+    goal_dim, act_dim = env.observation_space["desired_goal"].shape[0], env.action_space.shape[0]
+    obs_dim = env.observation_space["observation"].shape[0] + goal_dim  # the networks' input: observation, goal
     try:
         ise = curriculum.ISECurriculum(args.ise, args.total_timesteps,
                                        **{k[4:]: v for k, v in vars(args).items() if k.startswith("ise_")})
@@ -312,16 +278,22 @@ if __name__ == "__main__":
                                          **hier_params) if args.hier else None  # B_hier
     except ValueError as e:
         sys.exit(f"error: {e}")
-    episode = buffers.Episode(H, obs_space["observation"].shape[0], goal_dim, act_dim)  # E
-    eval_episode = buffers.Episode(H, obs_space["observation"].shape[0], goal_dim, act_dim)  # empty between evals
+    episode, eval_episode = [buffers.Episode(H, obs_dim - goal_dim, goal_dim, act_dim) for _ in range(2)]  # E; eval's
 
-    # TRY NOT TO MODIFY: the run folder and logging
+    # TRY NOT TO MODIFY: the run folder, owned by one process (an OS lock, freed when it dies, SIGKILL too), logging
     try:
         os.makedirs(run_dir, exist_ok=True)
+        fcntl.flock(lock := open(os.path.join(run_dir, "run.lock"), "a+"), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        if not ckpt and {"args.json", "checkpoint.pt"} & set(os.listdir(run_dir)):
+            sys.exit(f"error: the run folder {run_dir!r} (--runs-dir, --run-name) holds a run already: continue it "
+                     f"with --resume {ckpt_path}, or start a new run with another --run-name")
+        lock.truncate(0), lock.write(str(os.getpid())), lock.flush()  # the owner's pid, for the message below
         if not ckpt:
             with open(os.path.join(run_dir, "args.json"), "w") as f:
                 json.dump({**asdict(args), "algo": ALGO, "run_name": run_name, "horizon": H}, f, indent=2)
         eval_file = open(os.path.join(run_dir, "eval.csv"), "w", newline="")
+    except BlockingIOError:
+        sys.exit(f"error: the run folder {run_dir!r} is in use by pid {open(lock.name).read() or '?'}; left untouched")
     except OSError as e:
         sys.exit(f"error: --runs-dir {args.runs_dir!r}: cannot write the run folder {run_dir!r} ({e.strerror})")
     if args.track:
@@ -345,8 +317,8 @@ if __name__ == "__main__":
     torch.set_num_threads(args.threads or len(os.sched_getaffinity(0)))
     torch.set_flush_denormal(True)  # denormal floats slow the ReLU backward on CPU ~10x
     rng = np.random.default_rng(args.seed)  # replay sampling and HER goals
-    rngs = {"replay": rng,
-            "reset": np.random.default_rng([args.seed, 1]), "eval": np.random.default_rng([args.seed, 2])}
+    rngs = {"replay": rng, "reset": np.random.default_rng([args.seed, 1]),
+            "eval": np.random.default_rng([args.seed, 2])}
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
     # ALGO LOGIC: initialize agent here (Algorithm 1 lines 1-5)
@@ -365,7 +337,7 @@ if __name__ == "__main__":
     targets = list(actor_target.parameters()) + list(qf_target.parameters())
     sources = list(actor.parameters()) + list(qf.parameters())
 
-    def update(data):
+    def update(data):  # data: obs, act, rew, next_obs, term, PER weights
         """One DDPG update on a mixed batch D = D_ser + D_hier (Algorithm 1 line 27). Returns |TD| per row
         for PER and the prioritized xi, and the losses."""
         obs, act, rew, next_obs, term, weights = data
@@ -416,14 +388,14 @@ if __name__ == "__main__":
         if need_reset:  # Algorithm 1 lines 6 and 21: s <- mu_0(c_j)
             if args.ise != "none":
                 env.set_c(ise.c)
-            o, _ = env.reset(seed=reset_seed(rngs["reset"]))
+            o, _ = env.reset(seed=int(rngs["reset"].integers(2**31)))  # panda-gym reseeds from OS entropy on None
             need_reset = False
 
         # ALGO LOGIC: collect data (Algorithm 1 lines 8-11)
         if global_step <= args.random_steps:
             action = env.action_space.sample()
         else:
-            action = actor.act(torch.as_tensor(flat(o), device=device))
+            action = actor.act(o)
         next_o, reward, terminated, truncated, info = env.step(action)
         episode.add(o["observation"], o["achieved_goal"], o["desired_goal"], action, reward,
                     next_o["observation"], next_o["achieved_goal"], terminated)
@@ -454,20 +426,17 @@ if __name__ == "__main__":
             finite = torch.ones((), dtype=torch.bool, device=device)
             for _ in range(args.update_every):
                 batch, n_ser = buffers.sample_mixed(b_ser, b_hier, args.batch_size, rng, beta)  # lines 24-26
-                data = [torch.as_tensor(x, device=device) for x in batch[:6]]  # obs, act, rew, next_obs, term, weights
-                td_abs, losses = update(data)  # line 27
+                td_abs, losses = update([torch.as_tensor(x, device=device) for x in batch[:6]])  # line 27
                 stats["n_updates"] += 1
                 finite &= torch.isfinite(torch.stack([losses[k] for k in ("qf_loss", "actor_loss", "qf_values")])).all()
                 if args.per or (b_hier is not None and b_hier.xi_mode == "prioritized"):  # lines 28-30
                     buffers.update_priorities(b_ser, b_hier, batch, n_ser, td_abs.cpu().numpy())
             if not finite:  # one host sync per update phase
-                bad = [k for k in ("qf_loss", "actor_loss", "qf_values") if not torch.isfinite(losses[k])] or ["a loss"]
-                sys.exit(f"error: non-finite {', '.join(bad)} at global_step={global_step}; stopping. The last good "
-                         f"checkpoint {ckpt_path if os.path.exists(ckpt_path) else '(none yet)'} stays")
+                sys.exit(f"error: a non-finite loss or Q value by global_step={global_step}; the last checkpoint stays")
 
-        if global_step % args.eval_freq == 0:  # Algorithm 1 lines 32-34
-            row = [global_step, *evaluate(actor, eval_env, args.eval_episodes, success_key, device, rngs["eval"],
-                                          b_hier if args.hier_include_eval else None, eval_episode, global_step)]
+        if global_step % args.eval_freq == 0 or global_step == args.total_timesteps:  # Algorithm 1 lines 32-34; the end
+            row = [global_step, *evaluate(actor, eval_env, args.eval_episodes, success_key, rngs["eval"], eval_episode,
+                                          b_hier if args.hier_include_eval else None, global_step)]
             stats["last_eval"], stats["best_eval"] = row[1], max(stats["best_eval"] or 0.0, row[1])
             ise.record_eval(row[1])
             eval_rows.append(row)
@@ -483,10 +452,8 @@ if __name__ == "__main__":
                        {"hier/lambda": b_hier.lam, "hier/xi": b_hier.xi, "hier/buffer_size": len(b_hier)})}
             for k, v in scalars.items():
                 writer.add_scalar(k, v, global_step)
-            hier = f" lambda={b_hier.lam:.1f} xi={b_hier.xi:.2f} |B_hier|={len(b_hier)}" if b_hier is not None else ""
-            last = "-" if stats["last_eval"] is None else round(stats["last_eval"], 2)
-            print(f"global_step={global_step} SPS={sps} episodes={stats['ep_count']} c={ise.c:.2f}{hier} "
-                  f"eval/success_rate={last}", flush=True)
+            print(f"global_step={global_step} episodes={stats['ep_count']} eval/success_rate={stats['last_eval']} "
+                  + " ".join(f"{k}={v:.6g}" for k, v in scalars.items()), flush=True)
 
         # TRY NOT TO MODIFY: checkpoint at an episode end (atomic write: a crash keeps the last good one)
         if need_reset and (stop or args.checkpoint_freq and global_step - last_ckpt_step >= args.checkpoint_freq):
@@ -499,11 +466,10 @@ if __name__ == "__main__":
                 writer.close(), eval_file.close()
                 print(f"stopped at step {global_step}; resume with:\n  python {sys.argv[0]} --resume {ckpt_path}")
                 sys.exit(128 + stop[0])
-            # a resumed run starts from fresh envs; so does this one (PyBullet keeps solver state across resets)
-            action_rng = env.action_space.np_random.bit_generator.state
+            state = rng_state(env, rngs)  # fresh envs, as a resumed run has (PyBullet keeps solver state across resets)
             env.close(), eval_env.close()
             env, eval_env = make_envs()
-            env.action_space.np_random.bit_generator.state = action_rng
+            rng_state(env, rngs, state)
 
     wall = time.time() - start_time
     with open(os.path.join(run_dir, "summary.json"), "w") as f:  # null where no evaluation ran: strict JSON

@@ -17,8 +17,10 @@ the slug is the canonical label in lower case, ``+`` -> ``plus``). The name hold
 use one ``--results`` folder per budget (a warning says when a run folder was made with another command). A run gets
 ``--env-id --seed --total-timesteps --eval-freq --eval-episodes <config flags> [--checkpoint-freq] --runs-dir
 <results> --run-name <name> --threads 1 <extra>``, and its folder a ``config.json`` (config, script, env_id, seed,
-command) before it starts. ``summary.json`` in the folder: finished, skipped; else ``checkpoint.pt``: resumed with
-``--resume <run dir>/checkpoint.pt``; else started afresh. Runs go seed-major, so a cut grid holds whole seeds.
+command) before it starts. ``summary.json`` in the folder: finished, skipped; its ``run.lock`` held by a process (the
+run is running elsewhere: another runner, terminal or cluster job): skipped, also when found at launch; else
+``checkpoint.pt``: resumed with ``--resume <run dir>/checkpoint.pt``; else started afresh (after removing what a start
+that died before its first checkpoint left). Runs go seed-major, so a cut grid holds whole seeds.
 
 Each run is a subprocess (``OMP_NUM_THREADS=1 MKL_NUM_THREADS=1``) writing ``<run dir>/stdout.log`` (appended on
 resume); a line per finished run; failed runs (non-zero exit or no summary.json) are listed at the end with their
@@ -29,6 +31,8 @@ would run, resume or be skipped and writes nothing.
 """
 
 import argparse
+import fcntl
+import glob
 import json
 import os
 import re
@@ -47,6 +51,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PANDA = ["PandaPush-v3", "PandaSlide-v3", "PandaPickAndPlace-v3"]
 FETCH = ["FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4"]
 MAZES = ["PointMaze-Wall-v3", "PointMaze-S-v3"]
+SLIDE = ["PandaSlide-v3"]
 PAPER_BUDGET = {"total_timesteps": 500_000, "eval_freq": 10_000, "eval_episodes": 100, "seeds": list(range(1, 11))}
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -61,38 +66,23 @@ def _preset(what, env_ids, configs, scripts=("sac_hier.py",)):
 
 
 PRESETS = {
-    "table3": _preset(
-        "Tab. 3: Panda-Gym, the 3 simplified configs", PANDA, ["Baseline [HER]", "HiER [HER]", "HiER+ [HER]"]
-    ),
+    "table3": _preset("Tab. 3: Panda-Gym, the 3 simplified configs", PANDA,
+                      ["Baseline [HER]", "HiER [HER]", "HiER+ [HER]"]),
     "table4": _preset("Tab. 4/5: Panda-Gym, all 16 configs (HER, PER, ISE, HiER)", PANDA, ALL16),
     "table6": _preset("Tab. 6: Fetch (paper: v2, here v4)", FETCH, FOUR),
     "table7": _preset("Tab. 7: PointMaze mazes (gamma 1 is the scripts' maze default)", MAZES, FOUR),
-    "table8": _preset(
-        "Tab. 8 / Fig. 16: E2H-ISE c modes with/without HER and HiER, no PER, PandaSlide",
-        ["PandaSlide-v3"],
-        [f"{a}{c} [ise={m}]" for a in ("ISE", "HiER+") for c in ("", " [HER]") for m in ISE_MODES],
-    ),
-    "table9": _preset(
-        "Tab. 9 / Fig. 17: TD3 and DDPG without HER (the authors' runs), Baseline vs HiER+, Panda-Gym",
-        PANDA,
-        ["Baseline", "HiER+"],
-        ["td3_hier.py", "ddpg_hier.py"],
-    ),
-    "fig13-14": _preset(
-        "Figs. 13a-b/14: lambda modes, no HER/PER/ISE, PandaSlide (ama: M = 0 as in the caption)",
-        ["PandaSlide-v3"],
-        ["Baseline", "HiER [lambda=fix]", "HiER [lambda=predefined]", "HiER [lambda=ama, hier-ama-m=0]"],
-    ),
-    "fig15": _preset(
-        "Figs. 13c/15: xi modes, HER + ISE, no PER, PandaSlide (ISE [HER]: without HiER)",
-        ["PandaSlide-v3"],
-        ["ISE [HER]", "HiER+ [HER] [xi=fix 0.25]", "HiER+ [HER] [xi=fix 0.5]", "HiER+ [HER] [xi=prioritized]"],
-    ),
-    "smoke": _preset(
-        "tiny check of the harness: 1 env, 2 configs, 1 seed, 2000 steps",
-        ["PandaPush-v3"],
-        ["Baseline [HER]", "HiER+ [HER]"],
-    ),
+    "table8": _preset("Tab. 8 / Fig. 16: E2H-ISE c modes with/without HER and HiER, no PER, PandaSlide", SLIDE,
+                      [f"{a}{c} [ise={m}]" for a in ("ISE", "HiER+") for c in ("", " [HER]") for m in ISE_MODES]),
+    "table9": _preset("Tab. 9 / Fig. 17: TD3 and DDPG without HER (the authors' runs), Baseline vs HiER+, Panda-Gym",
+                      PANDA, ["Baseline", "HiER+"], ["td3_hier.py", "ddpg_hier.py"]),
+    "fig13-14": _preset("Figs. 13a-b/14: lambda modes, no HER/PER/ISE, PandaSlide (ama: M = 0 as in the caption)",
+                        SLIDE, ["Baseline", "HiER [lambda=fix]", "HiER [lambda=predefined]",
+                                "HiER [lambda=ama, hier-ama-m=0]"]),
+    "fig15": _preset("Figs. 13c/15: xi modes, HER + ISE, no PER, PandaSlide (ISE [HER]: without HiER)", SLIDE,
+                     ["ISE [HER]", "HiER+ [HER] [xi=fix 0.25]", "HiER+ [HER] [xi=fix 0.5]",
+                      "HiER+ [HER] [xi=prioritized]"]),
+    "smoke": _preset("tiny check of the harness: 1 env, 2 configs, 1 seed, 2000 steps", ["PandaPush-v3"],
+                     ["Baseline [HER]", "HiER+ [HER]"]),
 }
 PRESETS["smoke"].update(total_timesteps=2000, eval_freq=1000, eval_episodes=5, seeds=[1])
 
@@ -115,13 +105,35 @@ class Run:
         return os.path.join(self.run_dir, "checkpoint.pt")
 
     def state(self):
-        """'done' (summary.json), 'resume' (checkpoint.pt) or 'fresh'."""
+        """'done' (summary.json), 'elsewhere' (another process holds its lock), 'resume' (checkpoint.pt) or 'fresh'."""
         if os.path.exists(os.path.join(self.run_dir, "summary.json")):
             return "done"
+        if lock_holder(self.run_dir):
+            return "elsewhere"
         return "resume" if os.path.exists(self.checkpoint) else "fresh"
+
+    def clear_partial(self):
+        """A fresh run's folder may hold what a start that died before its first checkpoint wrote: remove it (the
+        scripts refuse a folder that holds a run). run.lock stays: a lock file is never deleted."""
+        for path in ["args.json", "eval.csv", "events.out.tfevents.*"]:
+            for f in glob.glob(os.path.join(glob.escape(self.run_dir), path)):
+                os.remove(f)
 
     def argv(self, state):
         return list(self.command) + (["--resume", self.checkpoint] if state == "resume" else [])
+
+
+def lock_holder(run_dir):
+    """The pid (text) of the process that holds the run folder's lock (the scripts' run.lock), or None."""
+    try:
+        with open(os.path.join(run_dir, "run.lock")) as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_SH | fcntl.LOCK_NB)  # released when f closes
+            except BlockingIOError:
+                return f.read().strip() or "?"
+    except FileNotFoundError:
+        pass
+    return None
 
 
 def run_name(script, env_id, config, seed):
@@ -196,9 +208,10 @@ def _interrupt(signum, frame):
 
 
 def run_pool(jobs, workers, term_timeout=120.0, poll=0.05, out=None):
-    """Run [(Run, state)] with `workers` subprocesses; returns (failed [(Run, why)], interrupted)."""
+    """Run [(Run, state)] with `workers` subprocesses; returns (failed [(Run, why)], elsewhere [Run], interrupted).
+    A run that another process started since the plan was made is skipped as running elsewhere."""
     out = out or sys.stdout
-    pending, running, failed, n, k = list(jobs), [], [], len(jobs), 0
+    pending, running, failed, elsewhere, n, k = list(jobs), [], [], [], len(jobs), 0
     env = child_env()
     old_term = signal.signal(signal.SIGTERM, _interrupt)
     # explicitly: a runner started in the background (nohup, CI) inherits SIGINT as ignored
@@ -207,6 +220,13 @@ def run_pool(jobs, workers, term_timeout=120.0, poll=0.05, out=None):
         while pending or running:
             while pending and len(running) < workers:
                 run, state = pending.pop(0)
+                if pid := lock_holder(run.run_dir):
+                    k += 1
+                    elsewhere.append(run)
+                    print(f"[{k}/{n}] skip   {run.name} (running elsewhere: pid {pid})", file=out, flush=True)
+                    continue
+                if state == "fresh":
+                    run.clear_partial()
                 write_config(run)
                 log_path = os.path.join(run.run_dir, "stdout.log")
                 log = open(log_path, "a" if state == "resume" else "w")
@@ -246,7 +266,7 @@ def run_pool(jobs, workers, term_timeout=120.0, poll=0.05, out=None):
                     why = f"exit code {rc}" if rc != 0 else "exit code 0 but no summary.json"
                     failed.append((run, why))
                     print(f"[{k}/{n}] FAILED {run.name} ({why})", file=out, flush=True)
-        return failed, False
+        return failed, elsewhere, False
     except KeyboardInterrupt:
         procs = [item[0] for item in running]
         what = f"sending SIGTERM to {len(procs)} running run(s), waiting up to {term_timeout:.0f} s"
@@ -267,7 +287,7 @@ def run_pool(jobs, workers, term_timeout=120.0, poll=0.05, out=None):
         for item in running:
             item[2].close()
         print("rerun the same command to resume", file=sys.stderr, flush=True)
-        return failed, True
+        return failed, elsewhere, True
     finally:
         signal.signal(signal.SIGTERM, old_term)
         signal.signal(signal.SIGINT, old_int)
@@ -349,29 +369,34 @@ def main(argv=None):
         warn_if_changed(run)
     if args.print_commands:
         for run, state in jobs:
-            if state != "done":
+            if state in ("resume", "fresh"):
+                if not args.dry_run and state == "fresh":
+                    run.clear_partial()
                 if not args.dry_run:
                     write_config(run)
                 print(shlex.join(["env", "OMP_NUM_THREADS=1", "MKL_NUM_THREADS=1", *run.argv(state)]))
         return 0
-    counts = {s: sum(st == s for _, st in jobs) for s in ("done", "resume", "fresh")}
-    todo = f"{counts['fresh']} to run, {counts['resume']} to resume, {counts['done']}"
+    counts = {s: sum(st == s for _, st in jobs) for s in ("done", "elsewhere", "resume", "fresh")}
+    plan = (f"{counts['fresh']} to run, {counts['resume']} to resume, {counts['done']} finished (skipped), "
+            f"{counts['elsewhere']} running elsewhere (skipped)")
     if args.dry_run:
         for run, state in jobs:
-            what = {"done": "skip   ", "resume": "resume ", "fresh": "run    "}[state]
-            print(what + run.name + (f"  (from {run.checkpoint})" if state == "resume" else ""))
-        print(f"{len(jobs)} runs: {todo} finished (skipped)")
+            what = {"done": "skip   ", "elsewhere": "skip   ", "resume": "resume ", "fresh": "run    "}[state]
+            note = {"resume": f"  (from {run.checkpoint})", "elsewhere": "  (running elsewhere)"}.get(state, "")
+            print(what + run.name + note)
+        print(f"{len(jobs)} runs: {plan}")
         return 0
     missing = sorted({run.script for run in runs if not os.path.exists(run.script)})
     if missing:
         parser.error("missing script(s): " + ", ".join(missing))
-    print(f"{len(jobs)} runs in {os.path.abspath(args.results)}: {todo} finished (skipped); {args.workers} worker(s)")
-    todo = [(run, state) for run, state in jobs if state != "done"]
+    print(f"{len(jobs)} runs in {os.path.abspath(args.results)}: {plan}; {args.workers} worker(s)")
+    todo = [(run, state) for run, state in jobs if state in ("resume", "fresh")]
     t0 = time.time()
-    failed, interrupted = run_pool(todo, args.workers, term_timeout=args.term_timeout)
+    failed, elsewhere, interrupted = run_pool(todo, args.workers, term_timeout=args.term_timeout)
     if interrupted:
         return 130
-    done = f"{len(todo) - len(failed)} finished, {len(failed)} failed, {counts['done']} skipped"
+    done = (f"{len(todo) - len(failed) - len(elsewhere)} finished, {len(failed)} failed, {counts['done']} skipped, "
+            f"{counts['elsewhere'] + len(elsewhere)} running elsewhere")
     print(f"{done} in {time.time() - t0:.0f} s")
     for run, why in failed:
         log = os.path.join(run.run_dir, "stdout.log")

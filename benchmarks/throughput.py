@@ -58,7 +58,7 @@ def run(name, steps, threads, profile=None):
         profiler = ["-m", "cProfile", "-o", profile] if profile else []
         cmd = [sys.executable, *profiler, *command(name, steps, threads, tmp)]
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp, env=env, timeout=600 + steps)
-    progress = re.findall(r"global_step=(\d+) SPS=(\d+)", proc.stdout)
+    progress = re.findall(r"global_step=(\d+) .*?SPS=(\d+)", proc.stdout)  # ours: charts/SPS=
     windows = [int(v) for s, v in progress if int(s) > LEARNING_STARTS + LOG_FREQ]  # learning in all the window
     if proc.returncode != 0 or not windows or min(windows) <= 0:
         sys.exit(f"{name} failed (exit {proc.returncode}): {' '.join(cmd)}\n{(proc.stdout + proc.stderr)[-3000:]}")

@@ -19,12 +19,12 @@ def test_tiny_run(agent, tmp_path):
     assert os.path.exists(os.path.join(run_dir, "checkpoint.pt"))
 
 
-def test_no_evaluation_is_null_in_summary_and_warned(agent, tmp_path):
+def test_eval_freq_beyond_the_budget_evaluates_at_the_end(agent, tmp_path):
     proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", "--eval-freq", "1000"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "no evaluation will run" in proc.stderr
+    assert [r[0] for r in read_eval(run_dir)] == ["global_step", "300"]
     summary = json.loads(open(os.path.join(run_dir, "summary.json")).read(), parse_constant=lambda c: 1 / 0)
-    assert summary["best_success_rate"] is None and summary["last_success_rate"] is None
+    assert summary["best_success_rate"] == summary["last_success_rate"] == float(read_eval(run_dir)[1][1])
 
 
 def test_unwritable_runs_dir_is_a_clear_error(agent, tmp_path):

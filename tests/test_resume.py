@@ -133,7 +133,7 @@ def test_missing_or_corrupt_checkpoint(agent, checkpoint, content, tmp_path):
         open(path, "wb").write(content)
     proc, _ = run_script(agent, ARGS + ["--resume", path], tmp_path, timeout=120)
     assert proc.returncode != 0 and "--resume" in proc.stderr
-    assert ("no such checkpoint" if content is None else "not a readable checkpoint") in proc.stderr, proc.stderr
+    assert ("No such file or directory" if content is None else "not a readable checkpoint") in proc.stderr, proc.stderr
 
 
 def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(agent, tmp_path):

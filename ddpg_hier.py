@@ -432,7 +432,8 @@ if __name__ == "__main__":
                 if args.per or (b_hier is not None and b_hier.xi_mode == "prioritized"):  # lines 28-30
                     buffers.update_priorities(b_ser, b_hier, batch, n_ser, td_abs.cpu().numpy())
             if not finite:  # one host sync per update phase
-                sys.exit(f"error: a non-finite loss or Q value by global_step={global_step}; the last checkpoint stays")
+                bad = [k for k, v in losses.items() if not torch.isfinite(v)] or ["a loss of this update phase"]
+                sys.exit(f"error: non-finite {', '.join(bad)} by global_step={global_step}; the last checkpoint stays")
 
         if global_step % args.eval_freq == 0 or global_step == args.total_timesteps:  # Algorithm 1 lines 32-34; the end
             row = [global_step, *evaluate(actor, eval_env, args.eval_episodes, success_key, rngs["eval"], eval_episode,

@@ -34,6 +34,7 @@ class Args:
     torch_deterministic: bool = True  # if toggled, `torch.backends.cudnn.deterministic=True`
     cuda: bool = False  # if toggled, train on the GPU when one is available
     threads: int = 0  # torch CPU threads (0: the cores this process may use)
+    bf16: bool = False  # bf16 autocast of the update's matmuls (CPU AMX, GPU); fp32 weights, losses, targets
     track: bool = False  # if toggled, this experiment will be tracked with Weights and Biases
     wandb_project_name: str = "hier"  # the wandb's project name
     wandb_entity: Optional[str] = None  # the entity (team) of wandb's project
@@ -163,7 +164,7 @@ class SoftQNetwork(nn.Module):
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             h = torch.baddbmm(b.detach(), h, w.detach()) if detach else torch.baddbmm(b, h, w)
             h = torch.relu(h) if i < len(self.weights) - 1 else h
-        return h.squeeze(-1)  # q[i] is critic i
+        return h.squeeze(-1).float()  # q[i] is critic i; fp32 under --bf16 too
 
 
 class Actor(nn.Module):
@@ -182,8 +183,8 @@ class Actor(nn.Module):
 
     def forward(self, x):
         h = self.net(x)
-        log_std = torch.tanh(self.fc_logstd(h))  # squashed into [LOG_STD_MIN, LOG_STD_MAX]
-        return self.fc_mean(h), self.LOG_STD_MIN + 0.5 * (self.LOG_STD_MAX - self.LOG_STD_MIN) * (log_std + 1)
+        log_std = torch.tanh(self.fc_logstd(h).float())  # squashed into [LOG_STD_MIN, LOG_STD_MAX]; fp32
+        return self.fc_mean(h).float(), self.LOG_STD_MIN + 0.5 * (self.LOG_STD_MAX - self.LOG_STD_MIN) * (log_std + 1)
 
     def get_action(self, x):
         """(sampled action, its log-probability, deterministic action)."""
@@ -321,9 +322,7 @@ if __name__ == "__main__":
     eval_file.flush()
 
     # TRY NOT TO MODIFY: seeding
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
+    random.seed(args.seed), np.random.seed(args.seed), torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
     torch.set_num_threads(args.threads or len(os.sched_getaffinity(0)))
     torch.set_flush_denormal(True)  # denormal floats slow the ReLU backward on CPU ~10x
@@ -444,7 +443,8 @@ if __name__ == "__main__":
             finite = torch.ones((), dtype=torch.bool, device=device)
             for _ in range(args.update_every):
                 batch, n_ser = buffers.sample_mixed(b_ser, b_hier, args.batch_size, rng, beta)  # lines 24-26
-                td_abs, losses = update([torch.as_tensor(x, device=device) for x in batch[:6]])  # line 27
+                with torch.autocast(device.type, torch.bfloat16, enabled=args.bf16):  # --bf16: the matmuls only
+                    td_abs, losses = update([torch.as_tensor(x, device=device) for x in batch[:6]])  # line 27
                 stats["n_updates"] += 1
                 finite &= torch.isfinite(torch.stack([losses[k] for k in ("qf_loss", "actor_loss", "qf_values")])).all()
                 if args.per or (b_hier is not None and b_hier.xi_mode == "prioritized"):  # lines 28-30

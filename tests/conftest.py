@@ -21,6 +21,16 @@ def load_benchmark(name):
     return sys.modules[key]
 
 
+def load_agent(script):
+    """Import an agent script (its training loop is under __main__) as the module of its own name, once."""
+    name = script[:-3]
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, os.path.join(ROOT, script))
+        sys.modules[name] = importlib.util.module_from_spec(spec)  # tyro reads the module's source
+        spec.loader.exec_module(sys.modules[name])
+    return sys.modules[name]
+
+
 # a tiny, fast budget: small networks and batches, few steps, short evaluations
 TINY = ["--total-timesteps", "300", "--learning-starts", "100", "--random-steps", "100", "--eval-freq", "150",
         "--eval-episodes", "1", "--batch-size", "32", "--hidden-dim", "32", "--update-every", "25",

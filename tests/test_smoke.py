@@ -70,6 +70,7 @@ def test_every_ise_mode_with_her_per_hier(agent, env_id, ise, tmp_path):
     ["--hier", "--no-her", "--per", "--hier-xi-mode", "fix", "--hier-xi", "0.25"],
     ["--no-her-only-truncated", "--her-min-move", "0"],  # the authors' HER filters off
     ["--hier", "--no-hier-include-eval", "--per", "--per-beta-z-sat", "1.0"],
+    ["--hier", "--per", "--bf16"],
 ])
 def test_component_flags(agent, flags, tmp_path):
     proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", *flags], tmp_path)

@@ -6,11 +6,10 @@ import importlib.util
 import os
 import re
 import shlex
-import sys
 
 import pytest
 import tyro
-from conftest import ROOT, run_script
+from conftest import ROOT, load_agent, run_script
 
 
 def readme_rows():
@@ -31,7 +30,6 @@ AGENT_ROWS = {"sac_hier.py": [(["--alpha", "-1"], "--alpha must be >= 0")],
                               (["--noise-clip", "-1"], "--noise-clip must be >= 0")],
               "ddpg_hier.py": [(["--exploration-noise", "-1"], "--exploration-noise must be >= 0")]}
 OPTIONAL = {"--capture-video": "moviepy", "--track": "wandb"}
-_MODULES = {}
 
 
 def normalise(text):
@@ -41,12 +39,8 @@ def normalise(text):
 
 def args_error(agent, argv, capsys):
     """The message with which parsing argv into the script's Args exits, or None when Args accepts it."""
-    if agent not in _MODULES:
-        spec = importlib.util.spec_from_file_location(agent[:-3], os.path.join(ROOT, agent))
-        _MODULES[agent] = sys.modules[agent[:-3]] = importlib.util.module_from_spec(spec)  # tyro reads its source
-        spec.loader.exec_module(_MODULES[agent])
     try:
-        tyro.cli(_MODULES[agent].Args, args=argv)
+        tyro.cli(load_agent(agent).Args, args=argv)
     except SystemExit as e:
         return normalise(f"{e.code if isinstance(e.code, str) else ''} {capsys.readouterr().err}")
     return None

@@ -1,12 +1,11 @@
 """Speed of sac_hier.py, td3_hier.py and ddpg_hier.py against Stable-Baselines3 SAC + HerReplayBuffer.
 
-    python benchmarks/throughput.py --quick              # ~5 min sanity run
-    python benchmarks/throughput.py                      # ~25 min; --out benchmarks/results/throughput.json
+    python benchmarks/throughput.py --quick    # ~12 min; python benchmarks/throughput.py: ~40 min (--out: the JSON)
 
 The paper's configuration on PandaSlide-v3: HiER+ [HER] (``--hier --ise self-paced`` on the scripts' defaults:
 3x256 MLPs, batch 256, 50 updates every 50 env steps), 1000 random steps first, then learning; SB3 with the same
 hyperparameters (benchmarks/sb3_sac_her.py). Every measurement runs the real programs as subprocesses, in rounds
-(sac, sb3, td3, ddpg, sac, ...) so that machine drift cancels; medians are reported. Two modes (``--modes``):
+(sac, sac --bf16, td3, ddpg, sb3, sac, ...) so that machine drift cancels; medians are reported. Two modes:
 
 * ``all-cores``: one run at a time on all the cores this process may use (``--threads`` = their number);
 * ``two-runs``: two runs of the program at once, one thread each, as a grid runs on two cores: the machine's
@@ -32,7 +31,8 @@ import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ENV_ID, LEARNING_STARTS, LOG_FREQ, SB3_GRADIENT_STEPS = "PandaSlide-v3", 1000, 250, 50
-PROGRAMS = {"sac": "sac_hier.py", "sb3": "benchmarks/sb3_sac_her.py", "td3": "td3_hier.py", "ddpg": "ddpg_hier.py"}
+PROGRAMS = {"sac": ("sac_hier.py", []), "sac-bf16": ("sac_hier.py", ["--bf16"]), "td3": ("td3_hier.py", []),
+            "ddpg": ("ddpg_hier.py", []), "sb3": ("benchmarks/sb3_sac_her.py", [])}  # name: (program, extra flags)
 UPDATE_FUNCTION = {"sb3": ("train", os.path.join("stable_baselines3", "sac", "sac.py"))}  # else ("update", script)
 MODES = {"all-cores": (1, len(os.sched_getaffinity(0))), "two-runs": (2, 1)}  # mode: (runs at once, threads each)
 
@@ -45,7 +45,7 @@ def command(name, steps, threads, runs_dir):
     if name != "sb3":  # one evaluation episode, at the end, after the measured windows
         flags += ["--hier", "--ise", "self-paced", "--learning-starts", str(LEARNING_STARTS), "--eval-freq",
                   str(total), "--eval-episodes", "1", "--checkpoint-freq", "0", "--runs-dir", runs_dir]
-    return [os.path.join(ROOT, PROGRAMS[name]), *flags]
+    return [os.path.join(ROOT, PROGRAMS[name][0]), *flags, *PROGRAMS[name][1]]
 
 
 def run(name, steps, mode, profile=None):
@@ -72,7 +72,7 @@ def run(name, steps, mode, profile=None):
 
 def update_ms(name, profile):
     """Cumulative ms per call of the program's update function in a cProfile output."""
-    func, file = UPDATE_FUNCTION.get(name, ("update", PROGRAMS[name]))
+    func, file = UPDATE_FUNCTION.get(name, ("update", PROGRAMS[name][0]))
     for (path, _, fname), (calls, _, _, cumtime, _) in pstats.Stats(profile).stats.items():
         if fname == func and path.endswith(file):
             return 1e3 * cumtime / calls / (SB3_GRADIENT_STEPS if name == "sb3" else 1)
@@ -85,12 +85,12 @@ def main(argv=None):
     p.add_argument("--steps", type=int, help="env steps after the random ones per run (default 3000, quick 750)")
     p.add_argument("--repeats", type=int, help="rounds of plain runs per mode (default 3, quick 2)")
     p.add_argument("--modes", nargs="+", choices=list(MODES), default=list(MODES), help="default: both")
-    p.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3")
+    p.add_argument("--programs", nargs="+", choices=list(PROGRAMS), default=list(PROGRAMS), help="default: all")
     p.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "throughput.json"))
     a = p.parse_args(argv)
     steps = a.steps or (750 if a.quick else 3000)
     repeats = a.repeats or (2 if a.quick else 3)
-    names = [n for n in PROGRAMS if not (a.no_sb3 and n == "sb3")]
+    names = a.programs
     sps, ms = {m: {n: [] for n in names} for m in a.modes}, {}
     for mode in a.modes:
         for r in range(repeats):
@@ -121,7 +121,7 @@ def main(argv=None):
     for n in names:
         cells = [f"{median[m][n]:.1f}" + (f" ({result['vs_sb3'][m][n]:.2f}x)" if result["vs_sb3"] else "")
                  for m in a.modes]
-        print(f"| {PROGRAMS[n]} | " + " | ".join(cells) + f" | {ms[n]:.2f} |")
+        print(f"| {' '.join(PROGRAMS[n][:1] + PROGRAMS[n][1])} | " + " | ".join(cells) + f" | {ms[n]:.2f} |")
     print(f"wrote {a.out}")
 
 

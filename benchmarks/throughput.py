@@ -121,7 +121,7 @@ def main(argv=None):
     for n in names:
         cells = [f"{median[m][n]:.1f}" + (f" ({result['vs_sb3'][m][n]:.2f}x)" if result["vs_sb3"] else "")
                  for m in a.modes]
-        print(f"| {' '.join(PROGRAMS[n][:1] + PROGRAMS[n][1])} | " + " | ".join(cells) + f" | {ms[n]:.2f} |")
+        print(f"| {' '.join([PROGRAMS[n][0], *PROGRAMS[n][1]])} | " + " | ".join(cells) + f" | {ms[n]:.2f} |")
     print(f"wrote {a.out}")
 
 

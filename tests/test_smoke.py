@@ -1,6 +1,7 @@
 """Smoke tests: the real scripts on the real envs of each family, with tiny budgets, as subprocesses."""
 import json
 import os
+import re
 
 import pytest
 from conftest import TINY, read_eval, run_script
@@ -130,7 +131,7 @@ def test_evaluation_never_sees_c_below_1(agent, tmp_path):
 
 def hier_size(stdout):
     """|B_hier| of the last progress line."""
-    return int([line for line in stdout.splitlines() if "|B_hier|=" in line][-1].split("|B_hier|=")[1].split()[0])
+    return int(re.findall(r"hier/buffer_size=(\d+)", stdout)[-1])
 
 
 def test_eval_episodes_feed_b_hier(agent, tmp_path):

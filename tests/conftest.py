@@ -46,6 +46,14 @@ def run_script(script, args, runs_dir, timeout=600, run_name="run"):
     return proc, os.path.join(str(runs_dir), run_name)
 
 
+def start_script(script, args, runs_dir, run_name="run"):
+    """Start `python script args --runs-dir runs_dir --run-name run_name` in the background; returns the Popen."""
+    cmd = [sys.executable, os.path.join(ROOT, script), *args, "--runs-dir", str(runs_dir), "--run-name", run_name,
+           "--threads", "1"]
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(runs_dir), env=env)
+
+
 def read_eval(run_dir):
     with open(os.path.join(run_dir, "eval.csv")) as f:
         return list(csv.reader(f))

@@ -1,12 +1,10 @@
 """Runs that survive: checkpoint / resume give exactly the uninterrupted run; faults and bad resumes are refused."""
 import os
 import signal
-import subprocess
-import sys
 
 import pytest
 import torch
-from conftest import ROOT, TINY, read_eval, run_script
+from conftest import ROOT, TINY, read_eval, run_script, start_script
 
 pytestmark = pytest.mark.slow  # real scripts on real envs, seconds to minutes each
 
@@ -28,13 +26,6 @@ def same_weights(a, b):
     return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
-def start(agent, args, runs_dir, run_name):
-    cmd = [sys.executable, os.path.join(ROOT, agent), *args, "--runs-dir", str(runs_dir), "--run-name", run_name]
-    cmd += ["--threads", "1"]
-    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(runs_dir), env=env)
-
-
 def wait_for_line(proc, prefix):
     for line in proc.stdout:
         if line.startswith(prefix):
@@ -51,7 +42,7 @@ def uninterrupted(agent, tmp_path_factory):
 
 
 def test_sigterm_checkpoint_then_resume_is_exact(agent, uninterrupted, tmp_path):
-    proc = start(agent, ARGS, tmp_path, "cut")
+    proc = start_script(agent, ARGS, tmp_path, "cut")
     wait_for_line(proc, "global_step=300")
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=300)
@@ -78,7 +69,7 @@ def test_crash_resumes_from_last_good_checkpoint(agent, env_id, tmp_path):
     args = [env_id if a == "FetchPush-v4" else a for a in ARGS]
     proc, full_dir = run_script(agent, args, tmp_path, run_name="full")
     assert proc.returncode == 0, proc.stderr[-3000:]
-    proc = start(agent, args, tmp_path, "crash")
+    proc = start_script(agent, args, tmp_path, "crash")
     wait_for_line(proc, "global_step=500")
     proc.kill()
     proc.communicate()

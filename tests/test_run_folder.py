@@ -4,21 +4,12 @@ the process dies, SIGKILL included; benchmarks/run.py skips a run that is runnin
 import fcntl
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
-from conftest import ROOT, TINY, load_benchmark, read_eval, run_script
+from conftest import TINY, load_benchmark, read_eval, run_script, start_script
 
 run = load_benchmark("run")
-
-
-def start(agent, args, runs_dir, run_name="run"):
-    cmd = [sys.executable, os.path.join(ROOT, agent), *args, "--runs-dir", str(runs_dir), "--run-name", run_name,
-           "--threads", "1"]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(runs_dir),
-                            env=dict(os.environ, OMP_NUM_THREADS="1"))
 
 
 def wait_until(ready, proc, timeout=300):
@@ -45,7 +36,7 @@ def snapshot(run_dir):
 @pytest.mark.slow
 def test_second_start_is_refused_while_the_first_runs_then_the_finished_folder_is_refused(tmp_path):
     args = TINY + ["--env-id", "PandaPush-v3", "--total-timesteps", "6000", "--eval-freq", "3000"]
-    first = start("sac_hier.py", args, tmp_path)
+    first = start_script("sac_hier.py", args, tmp_path)
     lock = tmp_path / "run" / "run.lock"
     wait_until(lambda: lock.exists() and lock.read_text() == str(first.pid), first)
     before = snapshot(tmp_path / "run")
@@ -82,7 +73,7 @@ def test_a_locked_run_folder_is_refused_and_left_untouched(agent, tmp_path):
 @pytest.mark.slow
 def test_sigkill_frees_the_lock_and_resume_continues(tmp_path):
     args = TINY + ["--env-id", "PandaPush-v3", "--total-timesteps", "3000", "--checkpoint-freq", "100"]
-    proc = start("sac_hier.py", args, tmp_path)
+    proc = start_script("sac_hier.py", args, tmp_path)
     ckpt = tmp_path / "run" / "checkpoint.pt"
     wait_until(ckpt.exists, proc)
     proc.send_signal(signal.SIGKILL)

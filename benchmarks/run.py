@@ -316,7 +316,7 @@ def parse_args(argv=None):
     p.add_argument("--eval-freq", type=_count, help="default: 1e4 (smoke: 1000)")
     p.add_argument("--eval-episodes", type=_count, help="default: 100 (smoke: 5)")
     p.add_argument("--checkpoint-freq", type=_count, help="passed on to the scripts (env steps between checkpoints)")
-    p.add_argument("--extra", default="", help='more script flags for every run, one string: "--learning-starts 500"')
+    p.add_argument("--extra", default="", help='flags for every run: --extra "--learning-starts 500", --extra=--bf16')
     p.add_argument("--workers", type=_count, default=1, help="runs at a time (each on one thread)")
     p.add_argument("--results", help="folder that holds the run folders (required unless --list-presets)")
     p.add_argument("--python", default=sys.executable, help="interpreter of the runs (default: this one)")

@@ -168,8 +168,8 @@ class SoftQNetwork(nn.Module):
 
 
 class Actor(nn.Module):
-    """Tanh-squashed Gaussian policy pi(a | s, g)."""
-    LOG_STD_MIN, LOG_STD_MAX = -5, 2
+    """Tanh-squashed Gaussian policy pi(a | s, g), as in the authors' code (log std clamped, exact log-det)."""
+    LOG_STD_MIN, LOG_STD_MAX = -20, 2
 
     def __init__(self, obs_dim, act_dim, hidden_dim, action_space):
         super().__init__()
@@ -183,8 +183,7 @@ class Actor(nn.Module):
 
     def forward(self, x):
         h = self.net(x)
-        log_std = torch.tanh(self.fc_logstd(h).float())  # squashed into [LOG_STD_MIN, LOG_STD_MAX]; fp32
-        return self.fc_mean(h).float(), self.LOG_STD_MIN + 0.5 * (self.LOG_STD_MAX - self.LOG_STD_MIN) * (log_std + 1)
+        return self.fc_mean(h).float(), torch.clamp(self.fc_logstd(h).float(), self.LOG_STD_MIN, self.LOG_STD_MAX)
 
     def get_action(self, x):
         """(sampled action, its log-probability, deterministic action)."""
@@ -193,9 +192,10 @@ class Actor(nn.Module):
         x_t = mean + std * torch.randn_like(mean)  # reparameterization trick
         y_t = torch.tanh(x_t)
         action = y_t * self.action_scale + self.action_bias
-        # log N(x_t; mean, std) minus the log-det of the tanh squashing and scaling
+        # log N(x_t; mean, std) minus the log-det of the tanh squashing (exact and stable for saturated actions:
+        # log(1 - tanh(x)^2) = 2 (log 2 - x - softplus(-2x))) and of the scaling
         log_prob = -0.5 * ((x_t - mean) / std).pow(2) - log_std - 0.5 * np.log(2 * np.pi)
-        log_prob = log_prob - torch.log(self.action_scale * (1 - y_t.pow(2)) + 1e-6)
+        log_prob = log_prob - 2 * (np.log(2) - x_t - nn.functional.softplus(-2 * x_t)) - torch.log(self.action_scale)
         return action, log_prob.sum(-1), torch.tanh(mean) * self.action_scale + self.action_bias
 
     @torch.no_grad()

@@ -16,9 +16,9 @@ report = load_benchmark("report")
 RUNS = os.path.join("benchmarks", "results", "runs")
 START, END = report.START_MARKER, report.END_MARKER
 # the README's side-by-side command (section "Side by side with the authors' code")
-SIDE_BY_SIDE = ["authors' code=benchmarks/results/authors", "ours=benchmarks/results/paper-protocol",
-                "ours before the protocol defaults=benchmarks/results/runs/push",
-                "ours with the authors' actor=benchmarks/results/ab-authors-actor"]
+SIDE_BY_SIDE = ["authors' code=benchmarks/results/authors", "ours=benchmarks/results/ab-authors-actor",
+                "ours with CleanRL's actor=benchmarks/results/paper-protocol",
+                "ours before the protocol defaults=benchmarks/results/runs/push"]
 
 
 def results_block(path, start=START, end=END):

@@ -1,5 +1,6 @@
-"""The agents' networks under --bf16: the matmuls run in bf16 (outputs differ from fp32 by bf16 rounding), while
-what the losses, TD targets and priorities are made of stays fp32, and the weights stay fp32."""
+"""The agents' networks: SAC's log-probability is the exact change of variables of the tanh-squashed Gaussian; under
+--bf16 the matmuls run in bf16 (outputs differ from fp32 by bf16 rounding), while what the losses, TD targets and
+priorities are made of stays fp32, and the weights stay fp32."""
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -16,6 +17,28 @@ def actor_outputs(module, agent, x):
         return list(module.Actor(10, 3, 64, space)(x))  # mean, log_std
     torch.manual_seed(0)
     return [module.Actor(10, 3, 64, space, 0.1)(x)]
+
+
+@pytest.mark.parametrize("shift", [0.0, 10.0])  # 10: most actions saturated (|x| > 7, where 1 - tanh^2 < 1e-6)
+def test_sac_log_prob_is_the_change_of_variables(shift):
+    module = load_agent("sac_hier.py")
+    torch.manual_seed(0)
+    actor = module.Actor(10, 3, 64, gym.spaces.Box(np.array([-2, -1, 0], np.float32), np.array([2, 1, 1], np.float32)))
+    with torch.no_grad():
+        actor.fc_mean.bias.add_(shift)
+    x = torch.randn(512, 10)
+    torch.manual_seed(1)
+    action, log_prob, _ = actor.get_action(x)
+    mean, log_std = actor(x)
+    torch.manual_seed(1)
+    x_t = mean + log_std.exp() * torch.randn_like(mean)  # the same pre-squash sample
+    tanh, scale = torch.distributions.transforms.TanhTransform(), actor.action_scale
+    expected = (torch.distributions.Normal(mean, log_std.exp()).log_prob(x_t) - tanh.log_abs_det_jacobian(x_t, None)
+                - torch.log(scale)).sum(-1)
+    assert torch.allclose(action, torch.tanh(x_t) * scale + actor.action_bias)
+    assert torch.allclose(log_prob, expected, atol=1e-4, rtol=1e-5)
+    assert shift == 0.0 or (x_t.abs() > 7).float().mean() > 0.5
+    assert log_std.min() >= actor.LOG_STD_MIN and log_std.max() <= actor.LOG_STD_MAX == 2
 
 
 def test_bf16_autocast_matmuls_with_fp32_outputs(agent):

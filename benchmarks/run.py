@@ -17,10 +17,11 @@ the slug is the canonical label in lower case, ``+`` -> ``plus``). The name hold
 use one ``--results`` folder per budget (a warning says when a run folder was made with another command). A run gets
 ``--env-id --seed --total-timesteps --eval-freq --eval-episodes <config flags> [--checkpoint-freq] --runs-dir
 <results> --run-name <name> --threads 1 <extra>``, and its folder a ``config.json`` (config, script, env_id, seed,
-command) before it starts. ``summary.json`` in the folder: finished, skipped; its ``run.lock`` held by a process (the
-run is running elsewhere: another runner, terminal or cluster job): skipped, also when found at launch; else
-``checkpoint.pt``: resumed with ``--resume <run dir>/checkpoint.pt``; else started afresh (after removing what a start
-that died before its first checkpoint left). Runs go seed-major, so a cut grid holds whole seeds.
+commits: the git commit of each code that ran a part, command) before it starts. ``summary.json`` in the folder:
+finished, skipped; its ``run.lock`` held by a process (the run is running elsewhere: another runner, terminal or
+cluster job): skipped, also when found at launch; else ``checkpoint.pt``: resumed with ``--resume <run
+dir>/checkpoint.pt``; else started afresh (after removing what a start that died before its first checkpoint left).
+Runs go seed-major, so a cut grid holds whole seeds.
 
 Each run is a subprocess (``OMP_NUM_THREADS=1 MKL_NUM_THREADS=1``) writing ``<run dir>/stdout.log`` (appended on
 resume); a line per finished run; failed runs (non-zero exit or no summary.json) are listed at the end with their
@@ -169,13 +170,35 @@ def expand(grid, results, python=sys.executable, script_dir=ROOT, checkpoint_fre
     return runs
 
 
+def script_commit(script):
+    """The git commit of the script's checkout, with " (modified)" when the script or the modules it imports differ
+    from it; None outside git."""
+    where = {"cwd": os.path.dirname(script), "capture_output": True, "text": True}
+    head = subprocess.run(["git", "rev-parse", "HEAD"], **where)
+    if head.returncode != 0:
+        return None
+    code = [os.path.basename(script), "buffers.py", "curriculum.py"]
+    clean = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *code], **where)
+    return head.stdout.strip() + ("" if clean.returncode == 0 else " (modified)")
+
+
 def write_config(run):
-    """config.json: what the report needs to name the run (written before every launch)."""
+    """config.json: what the report needs to name the run, and the commits of its script, one per code that ran a
+    part of it (written before every launch: a run resumed by other code lists both)."""
     os.makedirs(run.run_dir, exist_ok=True)
     path = os.path.join(run.run_dir, "config.json")
+    try:
+        with open(path) as f:
+            commits = json.load(f).get("commits", [])
+    except (OSError, ValueError):
+        commits = []
+    commit = script_commit(run.script)
+    if commits[-1:] != [commit]:
+        commits.append(commit)
     config = {"config": run.config.label, "script": os.path.basename(run.script), "env_id": run.env_id}
+    config.update(seed=run.seed, commits=commits, command=list(run.command))
     with open(path + ".tmp", "w") as f:
-        json.dump({**config, "seed": run.seed, "command": list(run.command)}, f, indent=2)
+        json.dump(config, f, indent=2)
     os.replace(path + ".tmp", path)
 
 

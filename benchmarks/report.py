@@ -221,6 +221,8 @@ def paper_comparison(table, env, metric, budget=None):
     paper = PAPER[PAPER.task == env].set_index("config")
     rows = table[["n_runs", "budget", "iqm", "iqm_lo", "iqm_hi"]].copy()
     rows["paper_iqm"], rows["paper_table"] = paper.iqm.reindex(rows.index), paper.table.reindex(rows.index)
+    inside = (rows.iqm_lo <= rows.paper_iqm) & (rows.paper_iqm <= rows.iqm_hi)
+    rows["paper_inside_ci"] = inside.astype(object).where(rows.paper_iqm.notna(), None)
     rows["agent"] = [labels.split_label(c)[0] for c in rows.index]
     shared = rows[rows.paper_iqm.notna()].groupby("agent", sort=False)
     rows["our_rank"] = shared.iqm.rank(method="min", ascending=False)
@@ -500,7 +502,8 @@ def render_markdown(summary, image_prefix=None, level=2):
         f" Tables 4, 6, 7 and 9: IQM of the best success rate of {PAPER_SEEDS} runs at {PAPER_STEPS:,} steps). Ranks"
         " (1 = highest IQM) and pairwise orders are among the configs of an env that both we and the paper have, per"
         " base agent. A pair agrees when our IQM point estimates are in the paper's order; tie within CI: our two 95%"
-        " CIs overlap. Where the runs of an env reached different budgets, they are scored at the matched budget."
+        " CIs overlap. Paper inside our CI: the paper's IQM lies in our 95% CI. Where the runs of an env reached"
+        " different budgets, they are scored at the matched budget."
     )
     for env in summary["envs_order"]:
         pc = summary["paper_comparison"][env]
@@ -511,6 +514,7 @@ def render_markdown(summary, image_prefix=None, level=2):
         paper = [f"{x:.2f} ({t})" if x == x else "-" for x, t in zip(r.paper_iqm, r.paper_table)]
         cols = {"Config": r.index, "Seeds": r.n_runs, "Budget": r.budget.map("{:,}".format)}
         cols.update({f"IQM ({what}) [95% CI]": _est(r, "iqm"), "Paper IQM (best, 5e5 steps)": paper})
+        cols["Paper inside our CI"] = r.paper_inside_ci.map({True: "yes", False: "no", None: "-"})
         cols.update({"Our rank": r.our_rank.map(_rank), "Paper rank": r.paper_rank.map(_rank)})
         out += [*md_table(pd.DataFrame(cols)), "", pc["sentence"], "", pc["caveat"]]
     if summary["notes"]:

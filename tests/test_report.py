@@ -509,7 +509,11 @@ def test_paper_ordering_agrees(tmp_path):
     assert pc["sentence"].endswith("HiER+ [HER] > Baseline [HER]: agrees; HiER+ [HER] > HiER [HER]: agrees.")
     md = report.render_markdown(s)
     assert "### PandaSlide-v3" in md.split("## Against the paper")[1]
-    assert "| HiER [HER] | 4 | 3,000 | 0.530 [" in md and "| 0.81 (Tab. 4) | 2 | 2 |" in md
+    assert "| HiER [HER] | 4 | 3,000 | 0.530 [" in md and "| 0.81 (Tab. 4) | no | 2 | 2 |" in md
+    # the paper's IQM inside our 95% CI: HiER+ [HER] 0.82 in ours around 0.83; HiER [HER] 0.81 far above ours
+    assert rows.loc["HiER+ [HER]", "iqm_lo"] <= 0.82 <= rows.loc["HiER+ [HER]", "iqm_hi"]
+    assert rows.paper_inside_ci.tolist() == [False, False, True]
+    assert "| 0.82 (Tab. 4) | yes | 1 | 1 |" in md
 
 
 def test_paper_ordering_disagrees_and_tie_within_ci(tmp_path):
@@ -549,8 +553,9 @@ def test_paper_tie_and_missing_labels_show_dash(tmp_path):
     reach, rrows, rpairs = _pc(s, "PandaReach-v3")
     assert rpairs == {} and reach["paper_env"] is None and "reports no numbers for PandaReach-v3" in reach["sentence"]
     md = report.render_markdown(s)
-    assert "| HiER+ [HER] [ise=control] | 2 | 3,000 | 0.550 [0.500, 0.600] | - | - | - |" in md
-    assert "| Baseline [HER] | 2 | 3,000 | 0.550 [0.500, 0.600] | - | - | - |" in md
+    assert "| HiER+ [HER] [ise=control] | 2 | 3,000 | 0.550 [0.500, 0.600] | - | - | - | - |" in md
+    assert rows.loc["HiER+ [HER] [ise=control]", "paper_inside_ci"] is None
+    assert "| Baseline [HER] | 2 | 3,000 | 0.550 [0.500, 0.600] | - | - | - | - |" in md
 
 
 def test_paper_comparison_agents_apart_and_run_py_labels(tmp_path):

@@ -1,7 +1,8 @@
 """Results report for HiER / HiER+ / E2H-ISE runs: the paper's protocol, rliable's statistics.
 
     python benchmarks/report.py RESULTS_DIR [...] --out benchmarks/results/report [--metric best|last] [--reps 2000]
-        [--seed 0] [--readme README.md] [--pair "X vs Y" ...] [--no-plots] [--side-by-side NAME=DIR ...]
+        [--seed 0] [--readme README.md [docs/fidelity.md ...]] [--pair "X vs Y" ...] [--no-plots]
+        [--side-by-side NAME=DIR ...]
 
 Every folder below RESULTS_DIR with eval.csv and args.json is a run, named by its label (benchmarks/labels.py):
 the config.json that run.py writes beside it, or else the paper's name of its flags. A run's score is its *best*
@@ -13,7 +14,10 @@ matched budget: the largest step a run of every config reached (shorter runs lef
 (benchmarks/paper_results.csv, at the matched budget when there is one): our IQM next to the paper's, ranks, and
 the order of each pair of configs both have. ``--side-by-side``: several code bases' runs (eval.csv + config.json)
 per (env, config) at their matched budget, IQM of best success and of AUC; the first NAME is the reference.
-Writes report.md, summary.json and figures into --out; ``--readme`` replaces the text between the markers.
+Writes report.md, summary.json and figures into --out. ``--readme FILE ...``: each generated block replaces the
+text between its markers in the given files that hold them (the results block: ``<!-- results:start/end -->``, the
+side-by-side block: ``<!-- side-by-side:start/end -->``), with image links relative to each file; a block this run
+makes that no given file has markers for, or a given file with no markers at all, is an error before any work.
 """
 
 import argparse
@@ -40,6 +44,7 @@ plt.switch_backend("Agg")
 
 START_MARKER, END_MARKER = "<!-- results:start -->", "<!-- results:end -->"
 SIDE_START, SIDE_END = "<!-- side-by-side:start -->", "<!-- side-by-side:end -->"
+BLOCKS = {"results": (START_MARKER, END_MARKER), "side-by-side": (SIDE_START, SIDE_END)}  # --readme's blocks
 METRICS = {"iqm": "IQM", "mean": "Mean", "median": "Median", "og": "OG"}
 CI = ("", "_lo", "_hi")  # the columns of an estimate x: x, x_lo, x_hi (point, 95% CI)
 SIDE_SCORES = {"best": "best success", "auc": "mean success over the evaluations (AUC)"}
@@ -525,9 +530,43 @@ def _rank(x):
 def replace_between_markers(text, block, start=START_MARKER, end=END_MARKER):
     """``text`` with what lies between the markers replaced by ``block``, in the text's line endings."""
     if text.count(start) != 1 or text.count(end) != 1 or text.index(end) < text.index(start):
-        raise ReportError(f"README must contain one '{start}' and, after it, one '{end}' marker")
+        raise ReportError(f"must contain one '{start}' and, after it, one '{end}' marker")
     i, j, nl = text.index(start) + len(start), text.index(end), "\r\n" if "\r\n" in text else "\n"
     return text[:i] + nl + block.replace("\r\n", "\n").strip("\n").replace("\n", nl) + nl + text[j:]
+
+
+def readme_targets(paths, blocks):
+    """{block: the files of ``paths`` holding its markers} for each block of ``blocks`` (names of BLOCKS).
+
+    Raises ReportError, before any work, for a missing file, a file with no markers, malformed markers, and a block
+    that no file has markers for."""
+    held = {}
+    for path in paths:
+        if not os.path.isfile(path):
+            raise ReportError(f"--readme file not found: {path}")
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+        found = [b for b, (start, end) in BLOCKS.items() if start in text or end in text]
+        if not found:
+            raise ReportError(f"--readme {path} holds no block markers ({', '.join(s for s, _ in BLOCKS.values())})")
+        for b in found:
+            try:
+                replace_between_markers(text, "", *BLOCKS[b])
+            except ReportError as exc:
+                raise ReportError(f"--readme {path}: {exc}") from None
+            held.setdefault(b, []).append(path)
+    for b in blocks:
+        if b not in held:
+            raise ReportError(
+                f"the {b} block has no file with its markers ('{BLOCKS[b][0]}') among --readme {' '.join(paths)}"
+            )
+    return {b: held[b] for b in blocks}
+
+
+def image_prefix(path, out):
+    """The prefix of image links to files in ``out``, relative to the Markdown file ``path``."""
+    prefix = os.path.relpath(os.path.abspath(out), os.path.dirname(os.path.abspath(path))) + "/"
+    return "" if prefix == "./" else prefix.replace(os.sep, "/")
 
 
 def update_readme(path, block, start=START_MARKER, end=END_MARKER):
@@ -625,17 +664,21 @@ def main(argv=None):
     p.add_argument("--metric", choices=("best", "last"), default="best", help="score of a run (default: best)")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default: %(default)s)")
-    p.add_argument("--readme", help="README whose text between the results markers is replaced with the report")
+    p.add_argument(
+        "--readme",
+        nargs="+",
+        default=[],
+        metavar="FILE",
+        help="Markdown files whose generated blocks (results, side-by-side) are replaced between their markers",
+    )
     p.add_argument("--pair", action="append", metavar="'X vs Y'", help="probability-of-improvement pair (repeatable)")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
     p.add_argument("--side-by-side", nargs="+", default=[], metavar="NAME=DIR", help="code bases' runs, 1st: reference")
     a = p.parse_args(argv)
     try:
-        if a.readme:  # fail before any work if the markers are missing
-            if not os.path.isfile(a.readme):
-                raise ReportError(f"README not found: {a.readme}")
-            with open(a.readme, encoding="utf-8") as f:
-                replace_between_markers(f.read(), "")
+        # fail before any work if a block this run makes has no file with its markers
+        blocks = ["results", "side-by-side"] if a.side_by_side else ["results"]
+        targets = readme_targets(a.readme, blocks) if a.readme else {}
         sources = [tuple(x.split("=", 1)) for x in a.side_by_side]
         pairs = [tuple(x.strip() for x in text.split(" vs ")) for text in a.pair or []]
         if any(len(x) != 2 or not all(x) for x in sources + pairs):
@@ -650,10 +693,8 @@ def main(argv=None):
         write_json(os.path.join(a.out, "summary.json"), summary)
         with open(os.path.join(a.out, "report.md"), "w", encoding="utf-8") as f:
             f.write("# HiER results report\n\n" + render_markdown(summary, None if a.no_plots else ""))
-        if a.readme:  # image links relative to the README
-            prefix = os.path.relpath(os.path.abspath(a.out), os.path.dirname(os.path.abspath(a.readme))) + "/"
-            prefix = "" if prefix == "./" else prefix.replace(os.sep, "/")
-            update_readme(a.readme, render_markdown(summary, None if a.no_plots else prefix, level=3))
+        for path in targets.get("results", []):  # image links relative to each file
+            update_readme(path, render_markdown(summary, None if a.no_plots else image_prefix(path, a.out), level=3))
         if sources:
             side = side_by_side(sources, a.reps, a.seed)
             if not a.no_plots:
@@ -662,8 +703,8 @@ def main(argv=None):
             write_json(os.path.join(a.out, "side_by_side.json"), {**side, "entries": entries})
             with open(os.path.join(a.out, "side_by_side.md"), "w", encoding="utf-8") as f:
                 f.write(render_side_by_side(side))
-            if a.readme:
-                update_readme(a.readme, render_side_by_side(side, prefix), SIDE_START, SIDE_END)
+            for path in targets.get("side-by-side", []):
+                update_readme(path, render_side_by_side(side, image_prefix(path, a.out)), SIDE_START, SIDE_END)
     except ReportError as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2

@@ -700,20 +700,52 @@ def test_side_by_side_matched_budget_iqm_auc_and_agreement(tmp_path):
 
 
 @pytest.mark.slow
-def test_side_by_side_cli_writes_the_readme_block_and_figures(tmp_path):
+def test_side_by_side_cli_writes_each_block_into_its_file_and_figures(tmp_path):
     a, ours = tmp_path / "authors", tmp_path / "ours"
     write_export(a, "r1", [0.2, 0.6, 0.8])
     write_run(ours, "b/s0", [0.2, 0.7, 0.8], env_id="PandaPush-v3", config="Baseline [HER]")
     open(os.path.join(ours, "b/s0/config.json"), "w").write("{}")
-    readme = tmp_path / "README.md"
-    markers = (
-        "<!-- results:start -->\n<!-- results:end -->\n<!-- side-by-side:start -->\nstale\n<!-- side-by-side:end -->\n"
-    )
-    readme.write_text(markers)
-    argv = [str(ours), "--out", str(tmp_path / "out"), "--reps", "20", "--readme", str(readme)]
+    readme, fidelity = tmp_path / "README.md", tmp_path / "docs" / "fidelity.md"
+    fidelity.parent.mkdir()
+    readme.write_text("# R\n<!-- results:start -->\nold results\n<!-- results:end -->\ntail\n")
+    fidelity.write_text("# F\n<!-- side-by-side:start -->\nstale\n<!-- side-by-side:end -->\ntail\n")
+    argv = [str(ours), "--out", str(tmp_path / "out"), "--reps", "20", "--readme", str(readme), str(fidelity)]
     assert report.main(argv + ["--side-by-side", f"authors={a}", f"ours={ours}"]) == 0
-    text = readme.read_text()
-    assert "stale" not in text and "| PandaPush-v3 | Baseline [HER] | authors | 1 | 3,000 |" in text
-    assert "](out/side_by_side_PandaPush-v3_Baseline_HER.png)" in text
+    text, side = readme.read_text(), fidelity.read_text()
+    assert "old results" not in text and "### PandaPush-v3" in text and "side by side" not in text
+    assert "](out/curves_PandaPush-v3.png)" in text  # image links relative to README.md
+    assert "stale" not in side and "| PandaPush-v3 | Baseline [HER] | authors | 1 | 3,000 |" in side
+    assert "](../out/side_by_side_PandaPush-v3_Baseline_HER.png)" in side  # ... and to docs/fidelity.md
+    assert "### PandaPush-v3" not in side and side.startswith("# F\n") and side.endswith("end -->\ntail\n")
     assert (tmp_path / "out" / "side_by_side_PandaPush-v3_Baseline_HER.png").stat().st_size > 1000
     json.loads((tmp_path / "out" / "side_by_side.json").read_text(), parse_constant=pytest.fail)
+
+
+def test_readme_files_checked_before_any_work(tmp_path, capsys):
+    res = tmp_path / "results"
+    _populate(res)
+    readme, fidelity, plain = tmp_path / "README.md", tmp_path / "fidelity.md", tmp_path / "plain.md"
+    readme.write_text("<!-- results:start -->\nR\n<!-- results:end -->\n")
+    fidelity.write_text("<!-- side-by-side:start -->\nS\n<!-- side-by-side:end -->\n")
+    plain.write_text("# no markers here\n")
+    out = tmp_path / "out"
+    side = ["--side-by-side", f"ours={res}"]
+    cases = [  # (--readme files, extra flags, words the error must name)
+        ([readme], side, ["side-by-side block", str(readme)]),  # a block this run makes has no file
+        ([fidelity], side, ["results block", str(fidelity)]),
+        ([fidelity], [], ["results block", str(fidelity)]),
+        ([readme, fidelity, plain], side, ["no block markers", str(plain)]),  # a file that holds no markers
+        ([readme, tmp_path / "missing.md"], [], ["not found", "missing.md"]),
+    ]
+    for files, extra, words in cases:
+        assert report.main([str(res), "--out", str(out), "--readme", *map(str, files), *extra]) == 2, files
+        err = capsys.readouterr().err
+        assert all(w in err for w in words), (files, err)
+        assert not out.exists()  # nothing ran
+    assert readme.read_text() == "<!-- results:start -->\nR\n<!-- results:end -->\n"
+    assert fidelity.read_text() == "<!-- side-by-side:start -->\nS\n<!-- side-by-side:end -->\n"
+    # without --side-by-side, a file with side-by-side markers only is left as it is
+    assert report.main([str(res), "--out", str(out), "--reps", "20", "--no-plots", "--readme", str(readme),
+                        str(fidelity)]) == 0
+    assert "### PandaSlide-v3" in readme.read_text()
+    assert fidelity.read_text() == "<!-- side-by-side:start -->\nS\n<!-- side-by-side:end -->\n"

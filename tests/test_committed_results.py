@@ -1,4 +1,5 @@
-"""The README's results block is what benchmarks/report.py makes from the committed runs, and those runs exist."""
+"""The README's results block and docs/fidelity.md's side-by-side block are what benchmarks/report.py makes from the
+committed runs, and those runs exist."""
 
 import glob
 import json
@@ -15,7 +16,7 @@ pytest.importorskip("matplotlib", reason="benchmark deps not installed: pip inst
 report = load_benchmark("report")
 RUNS = os.path.join("benchmarks", "results", "runs")
 START, END = report.START_MARKER, report.END_MARKER
-# the README's side-by-side command (section "Side by side with the authors' code")
+# the --side-by-side sources of the report command in docs/fidelity.md ("Side by side with the authors' code")
 SIDE_BY_SIDE = ["authors' code=benchmarks/results/authors", "ours=benchmarks/results/ab-authors-actor",
                 "ours with CleanRL's actor=benchmarks/results/paper-protocol",
                 "ours before the protocol defaults=benchmarks/results/runs/push"]
@@ -40,21 +41,30 @@ def test_committed_runs_have_eval_and_args():
         assert len(lines) >= 2, f"{d}: eval.csv has no evaluations"
 
 
+def test_side_by_side_sources_are_the_ones_docs_quote():
+    text = open(os.path.join(ROOT, "docs", "fidelity.md")).read()
+    command = text[text.index("python benchmarks/report.py") :].split("```")[0]
+    assert "--readme README.md docs/fidelity.md" in command and "--side-by-side" in command
+    quoted = command.split('"')[1::2]  # the double-quoted NAME=DIR arguments
+    assert quoted == SIDE_BY_SIDE, "the sources in docs/fidelity.md's report command and SIDE_BY_SIDE differ"
+
+
 @pytest.mark.slow
 def test_readme_results_block_is_the_report_of_committed_runs(tmp_path):
-    readme = tmp_path / "README.md"
+    readme, fidelity = tmp_path / "README.md", tmp_path / "docs" / "fidelity.md"
+    fidelity.parent.mkdir()
     readme.write_text(open(os.path.join(ROOT, "README.md")).read())
+    fidelity.write_text(open(os.path.join(ROOT, "docs", "fidelity.md")).read())
     out = tmp_path / "out"
-    cmd = [sys.executable, "benchmarks/report.py", RUNS, "--out", str(out), "--readme", str(readme), "--no-plots",
-           "--side-by-side", *SIDE_BY_SIDE]
+    cmd = [sys.executable, "benchmarks/report.py", RUNS, "--out", str(out), "--readme", str(readme), str(fidelity),
+           "--no-plots", "--side-by-side", *SIDE_BY_SIDE]
     subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
-    assert results_block(readme) == results_block(os.path.join(ROOT, "README.md")), (
-        "README results block is stale: rerun python benchmarks/report.py benchmarks/results/runs "
-        "--out benchmarks/results/report --readme README.md --side-by-side ... (README, 'Side by side')"
-    )
+    rerun = ("rerun python benchmarks/report.py benchmarks/results/runs --out benchmarks/results/report "
+             "--readme README.md docs/fidelity.md --side-by-side ... (docs/fidelity.md, 'Side by side')")
+    assert results_block(readme) == results_block(os.path.join(ROOT, "README.md")), f"README block is stale: {rerun}"
     side = (report.SIDE_START, report.SIDE_END)
-    assert results_block(readme, *side) == results_block(os.path.join(ROOT, "README.md"), *side), (
-        "README side-by-side block is stale: rerun the report command of the README's side-by-side section")
+    assert results_block(fidelity, *side) == results_block(os.path.join(ROOT, "docs", "fidelity.md"), *side), (
+        f"docs/fidelity.md side-by-side block is stale: {rerun}")
     committed = os.path.join(ROOT, "benchmarks", "results", "report", "summary.json")
     strict = json.load(open(committed), parse_constant=lambda c: pytest.fail(f"{c} in {committed}: not strict JSON"))
-    assert strict == json.load(open(out / "summary.json")), f"{committed} is stale: rerun the command above"
+    assert strict == json.load(open(out / "summary.json")), f"{committed} is stale: {rerun}"

@@ -1,5 +1,5 @@
 """Bad input exits non-zero with a message naming the flag, before any training starts (no run folder).
-The cases are the rows of the README's table of checks, so the table and the scripts cannot drift apart.
+The cases are the rows of the table of checks in docs/input-checks.md, so the table and the scripts cannot drift apart.
 Rows that Args checks (tyro's types and choices, Args.__post_init__) are tested in-process; the others (the
 env, the components) run the script."""
 import importlib.util
@@ -13,7 +13,7 @@ from conftest import ROOT, load_agent, run_script
 
 
 def readme_rows():
-    text = open(os.path.join(ROOT, "README.md")).read()
+    text = open(os.path.join(ROOT, "docs", "input-checks.md")).read()
     block = text.split("<!-- checks:start -->")[1].split("<!-- checks:end -->")[0]
     rows = []
     for line in block.splitlines():

@@ -32,16 +32,22 @@ would run, resume or be skipped and writes nothing.
 """
 
 import argparse
+import csv
+import datetime
 import fcntl
 import glob
 import json
+import logging
 import os
 import re
 import shlex
+import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
+import uuid
 from dataclasses import dataclass
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -230,85 +236,339 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def run_pool(jobs, workers, term_timeout=120.0, poll=0.05, out=None):
-    """Run [(Run, state)] with `workers` subprocesses; returns (failed [(Run, why)], elsewhere [Run], interrupted).
-    A run that another process started since the plan was made is skipped as running elsewhere."""
+# ----------------------------------------------------------------------------------------------------------------
+# dispatch: one loop (run_pool) over two backends, a local subprocess pool and Ray tasks
+
+
+class NotStarted(Exception):
+    """A run that did not start; `outcome` is ("elsewhere", pid) or ("error", why)."""
+
+    def __init__(self, outcome):
+        super().__init__(*outcome)
+        self.outcome = outcome
+
+
+def launch(run, state, env, preexec_fn=None):
+    """Start a run's script: the launch of both backends (the local pool runs it here, a Ray task on its node).
+    Returns (Popen, its stdout.log, open); raises NotStarted for a run running elsewhere or that cannot start."""
+    if pid := lock_holder(run.run_dir):
+        raise NotStarted(("elsewhere", pid))
+    if state == "fresh":
+        run.clear_partial()
+    write_config(run)
+    log = open(os.path.join(run.run_dir, "stdout.log"), "a" if state == "resume" else "w")
+    if state == "resume":
+        log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} resumed from {run.checkpoint} ===\n")
+        log.flush()
+    io = {"stdout": log, "stderr": subprocess.STDOUT, "stdin": subprocess.DEVNULL}
+    try:  # own session: a terminal Ctrl-C reaches the runner only, which then sends SIGTERM
+        proc = subprocess.Popen(run.argv(state), env=env, start_new_session=True, preexec_fn=preexec_fn, **io)
+    except OSError as e:
+        log.write(f"cannot start: {e}\n")
+        log.close()
+        raise NotStarted(("error", f"cannot start: {e}")) from e
+    return proc, log
+
+
+def terminate(procs, term_timeout, poll=0.05):
+    """SIGTERM the processes (the scripts checkpoint and exit), wait up to term_timeout s, then SIGKILL the rest."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    deadline = time.time() + term_timeout
+    try:
+        while any(p.poll() is None for p in procs) and time.time() < deadline:
+            time.sleep(poll)
+    except KeyboardInterrupt:  # a second Ctrl-C: do not wait
+        pass
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+class LocalBackend:
+    """Each run a subprocess of this runner, `workers` at a time."""
+
+    def __init__(self, workers, poll=0.05):
+        self.workers, self.poll, self.env = workers, poll, child_env()
+
+    def capacity(self):
+        return self.workers
+
+    def submit(self, run, state):
+        """A handle: [Popen, log] of the started run, or [None, outcome] of one that did not start."""
+        try:
+            return list(launch(run, state, self.env))
+        except NotStarted as e:
+            return [None, e.outcome]
+
+    def finished(self, handles):
+        """[(handle, outcome)] of the handles whose run ended; outcome ("exit", rc), ("elsewhere", pid), ..."""
+        ended = []
+        for h in handles:
+            if h[0] is None:
+                ended.append((h, h[1]))
+            elif (rc := h[0].poll()) is not None:
+                h[1].close()
+                ended.append((h, ("exit", rc)))
+        return ended
+
+    def stop(self, handles, term_timeout):
+        terminate([h[0] for h in handles if h[0] is not None], term_timeout, self.poll)
+        for h in handles:
+            if h[0] is not None:
+                h[1].close()
+
+    def close(self):
+        pass
+
+
+def die_with_parent():
+    """In a child: get SIGKILL when the parent dies (Linux), so a dead Ray worker takes its run's script along."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+
+
+def node_name():
+    return socket.gethostname()
+
+
+def probe_visible(probe):
+    """On a node: does it see the probe file (path, token) that the driver wrote into the results folder?"""
+    path, token = probe
+    try:
+        with open(path) as f:
+            return f.read() == token
+    except OSError:
+        return False
+
+
+def probe_task(probe):
+    return probe_visible(probe), node_name()
+
+
+def ray_task(run, probe, term_timeout, lock_wait=30.0):
+    """One run as a Ray task, on the node Ray picked: the run's state is read from the (shared) folder when the task
+    starts, so a task that Ray retries after its worker or node died resumes from the checkpoint the first try left.
+    The script dies with the worker (die_with_parent); ray.cancel (KeyboardInterrupt here) SIGTERMs it."""
+    if not probe_visible(probe):
+        return ("unseen", node_name())
+    deadline = time.time() + lock_wait
+    while (state := run.state()) == "elsewhere" and time.time() < deadline:
+        time.sleep(0.5)  # a retry: the script of the try that died may still be going down
+    if state == "done":
+        return ("exit", 0)
+    try:
+        proc, log = launch(run, state, child_env(), preexec_fn=die_with_parent)
+    except NotStarted as e:
+        return e.outcome
+    try:
+        while proc.poll() is None:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        terminate([proc], term_timeout)
+    finally:
+        log.close()
+    return ("exit", proc.returncode)
+
+
+class Unseen(Exception):
+    """A node that got work does not see the results folder."""
+
+
+class RayBackend:
+    """Each run a Ray task needing one CPU, as many in flight as the cluster has CPUs; a task whose worker or node
+    dies is retried `retries` times (a script's non-zero exit is an outcome, not retried)."""
+
+    def __init__(self, address, results, retries, term_timeout, workers=None):
+        import ray
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        self.ray, self.affinity, self.term_timeout = ray, NodeAffinitySchedulingStrategy, term_timeout
+        for module in {sys.modules[__name__], sys.modules[Config.__module__]}:
+            if module.__name__ != "__main__":  # Ray ships __main__'s functions by value, modules by name
+                ray.cloudpickle.register_pickle_by_value(module)
+        local = {"num_cpus": workers} if address == "local" else {}
+        ray.init(address=address, logging_level=logging.WARNING, **local)
+        self.results = os.path.abspath(results)
+        os.makedirs(self.results, exist_ok=True)
+        token = uuid.uuid4().hex
+        self.probe = (os.path.join(self.results, f".ray-probe-{token}"), token)
+        with open(self.probe[0], "w") as f:
+            f.write(token)
+        self.task = ray.remote(ray_task).options(num_cpus=1, max_retries=retries, retry_exceptions=False)
+        self.cpus, self.cpus_at = 1, 0.0
+
+    def check_nodes(self):
+        """Every alive node with CPUs looks for the probe file; raises Unseen(node) for one that does not see it."""
+        nodes = [n for n in self.ray.nodes() if n["Alive"] and n["Resources"].get("CPU", 0) > 0]
+        probe = self.ray.remote(probe_task)
+        refs = [probe.options(num_cpus=0, scheduling_strategy=self.affinity(n["NodeID"], soft=False)).remote(self.probe)
+                for n in nodes]
+        for seen, node in self.ray.get(refs):
+            if not seen:
+                raise Unseen(node)
+
+    def capacity(self):
+        if time.time() - self.cpus_at > 10:  # nodes may join or leave while the grid runs
+            self.cpus, self.cpus_at = max(1, int(self.ray.cluster_resources().get("CPU", 0))), time.time()
+        return self.cpus
+
+    def submit(self, run, state):
+        return self.task.remote(run, self.probe, self.term_timeout)
+
+    def finished(self, handles):
+        if not handles:
+            return []
+        ready, _ = self.ray.wait(list(handles), num_returns=len(handles), timeout=0)
+        originals = {ref: ref for ref in handles}  # the caller knows its handles by identity
+        ended = []
+        for ref in ready:
+            try:
+                ended.append((originals[ref], self.ray.get(ref)))
+            except self.ray.exceptions.RayError as e:  # retries used up, or cancelled
+                ended.append((originals[ref], ("error", f"Ray: {type(e).__name__}: {str(e).strip().splitlines()[-1]}")))
+        return ended
+
+    def stop(self, handles, term_timeout):
+        """Cancel the tasks: each SIGTERMs its script and waits for its checkpoint; force what is left after that."""
+        for ref in handles:
+            self.ray.cancel(ref)
+        try:
+            self.ray.wait(list(handles), num_returns=len(handles), timeout=term_timeout + 10)
+        except KeyboardInterrupt:
+            pass
+        for ref in handles:
+            self.ray.cancel(ref, force=True)
+
+    def close(self):
+        try:
+            os.remove(self.probe[0])
+        except OSError:
+            pass
+        self.ray.shutdown()
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# progress
+
+
+def total_steps(run):
+    return int(run.command[run.command.index("--total-timesteps") + 1])
+
+
+def steps_done(run):
+    """Env steps a run has done: all when it finished, else the last global_step= its stdout.log printed."""
+    if os.path.exists(os.path.join(run.run_dir, "summary.json")):
+        return total_steps(run)
+    try:
+        with open(os.path.join(run.run_dir, "stdout.log"), "rb") as f:
+            f.seek(max(0, f.seek(0, os.SEEK_END) - 8192))
+            steps = re.findall(rb"global_step=(\d+)", f.read())
+    except OSError:
+        return 0
+    return min(int(steps[-1]), total_steps(run)) if steps else 0
+
+
+class Progress:
+    """The grid's line: runs finished / running / left / failed, env steps done of the runs to do, steps/s measured
+    since the start, ETA. On a terminal it is redrawn in place every second, else printed every `every` seconds."""
+
+    def __init__(self, runs, out, every=60.0):
+        self.runs, self.out, self.t0 = runs, out, time.time()
+        self.tty = out.isatty() if hasattr(out, "isatty") else False
+        self.every, self.last, self.shown = 1.0 if self.tty else every, self.t0, False
+        self.total = sum(total_steps(r) for r in runs)
+        self.start = self.steps()
+
+    def steps(self):
+        return sum(steps_done(r) for r in self.runs)
+
+    def line(self, finished, running, left, failed):
+        done, dt = self.steps(), time.time() - self.t0
+        rate = (done - self.start) / dt if dt > 0 else 0.0
+        eta = str(datetime.timedelta(seconds=round((self.total - done) / rate))) if rate > 0 else "?"
+        share = 100 * done / self.total if self.total else 100.0
+        return (f"progress: {finished} finished, {running} running, {left} left, {failed} failed; "
+                f"{done} of {self.total} env steps ({share:.0f} %), {rate:.0f} steps/s, ETA {eta}")
+
+    def tick(self, *counts):
+        if time.time() - self.last < self.every:
+            return
+        self.last = time.time()
+        if self.tty:
+            print("\r\033[K" + self.line(*counts), end="", file=self.out, flush=True)
+            self.shown = True
+        else:
+            print(self.line(*counts), file=self.out, flush=True)
+
+    def say(self, text):
+        """A per-run line (over the redrawn line on a terminal)."""
+        if self.shown:
+            print("\r\033[K", end="", file=self.out)
+            self.shown = False
+        print(text, file=self.out, flush=True)
+
+
+def run_pool(jobs, backend, term_timeout=120.0, poll=0.05, out=None, progress_every=60.0):
+    """Run [(Run, state)] on the backend (a LocalBackend, a RayBackend, or a number: that many local workers);
+    returns (failed [(Run, why)], elsewhere [Run], interrupted). A run that another process started since the plan
+    was made is skipped as running elsewhere. Raises Unseen (after stopping the runs) for a node that does not see
+    the results folder."""
     out = out or sys.stdout
-    pending, running, failed, elsewhere, n, k = list(jobs), [], [], [], len(jobs), 0
-    env = child_env()
+    backend = LocalBackend(backend, poll) if isinstance(backend, int) else backend
+    pending, running, failed, elsewhere, n, k = list(jobs), {}, [], [], len(jobs), 0
+    progress = Progress([run for run, _ in jobs], out, progress_every)
     old_term = signal.signal(signal.SIGTERM, _interrupt)
     # explicitly: a runner started in the background (nohup, CI) inherits SIGINT as ignored
     old_int = signal.signal(signal.SIGINT, _interrupt)
     try:
         while pending or running:
-            while pending and len(running) < workers:
+            while pending and len(running) < backend.capacity():
                 run, state = pending.pop(0)
-                if pid := lock_holder(run.run_dir):
-                    k += 1
-                    elsewhere.append(run)
-                    print(f"[{k}/{n}] skip   {run.name} (running elsewhere: pid {pid})", file=out, flush=True)
-                    continue
-                if state == "fresh":
-                    run.clear_partial()
-                write_config(run)
-                log_path = os.path.join(run.run_dir, "stdout.log")
-                log = open(log_path, "a" if state == "resume" else "w")
-                if state == "resume":
-                    log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} resumed from {run.checkpoint} ===\n")
-                    log.flush()
-                try:  # own session: a terminal Ctrl-C reaches the runner only, which then sends SIGTERM
-                    io = {"stdout": log, "stderr": subprocess.STDOUT, "stdin": subprocess.DEVNULL}
-                    proc = subprocess.Popen(run.argv(state), env=env, start_new_session=True, **io)
-                except OSError as e:
-                    log.write(f"cannot start: {e}\n")
-                    log.close()
-                    k += 1
-                    failed.append((run, f"cannot start: {e}"))
-                    print(f"[{k}/{n}] FAILED {run.name} (cannot start: {e})", file=out, flush=True)
-                    continue
-                running.append((proc, run, log, time.time()))
+                handle = backend.submit(run, state)
+                running[id(handle)] = (handle, run, time.time())
             time.sleep(poll)
-            for item in list(running):
-                proc, run, log, t0 = item
-                rc = proc.poll()
-                if rc is None:
-                    continue
-                running.remove(item)
-                log.close()
+            for handle, outcome in backend.finished([h for h, _, _ in running.values()]):
+                _, run, t0 = running.pop(id(handle))
+                kind, value = outcome
+                if kind == "unseen":
+                    raise Unseen(value)
                 k += 1
+                if kind == "elsewhere":
+                    elsewhere.append(run)
+                    progress.say(f"[{k}/{n}] skip   {run.name} (running elsewhere: pid {value})")
+                    continue
                 summary = os.path.join(run.run_dir, "summary.json")
-                if rc == 0 and os.path.exists(summary):
+                if kind == "exit" and value == 0 and os.path.exists(summary):
                     try:
                         with open(summary) as f:
                             best = json.load(f).get("best_success_rate")
                     except (OSError, ValueError):
                         best = None
                     extra = f", best success {best:.2f}" if isinstance(best, (int, float)) else ""
-                    print(f"[{k}/{n}] done   {run.name} ({time.time() - t0:.0f} s{extra})", file=out, flush=True)
-                else:
-                    why = f"exit code {rc}" if rc != 0 else "exit code 0 but no summary.json"
-                    failed.append((run, why))
-                    print(f"[{k}/{n}] FAILED {run.name} ({why})", file=out, flush=True)
+                    progress.say(f"[{k}/{n}] done   {run.name} ({time.time() - t0:.0f} s{extra})")
+                    continue
+                why = value  # ("error", why)
+                if kind == "exit":
+                    why = f"exit code {value}" if value != 0 else "exit code 0 but no summary.json"
+                failed.append((run, why))
+                progress.say(f"[{k}/{n}] FAILED {run.name} ({why})")
+            progress.tick(k - len(failed) - len(elsewhere), len(running), len(pending), len(failed))
+        progress.say(progress.line(k - len(failed) - len(elsewhere), 0, 0, len(failed)))
         return failed, elsewhere, False
-    except KeyboardInterrupt:
-        procs = [item[0] for item in running]
-        what = f"sending SIGTERM to {len(procs)} running run(s), waiting up to {term_timeout:.0f} s"
-        print(f"\ninterrupted: {what} for them to checkpoint", file=sys.stderr, flush=True)
-        for p in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        deadline = time.time() + term_timeout
-        try:
-            while any(p.poll() is None for p in procs) and time.time() < deadline:
-                time.sleep(poll)
-        except KeyboardInterrupt:
-            pass
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
-        for item in running:
-            item[2].close()
+    except (KeyboardInterrupt, Unseen) as e:
+        handles = [h for h, _, _ in running.values()]
+        if isinstance(e, Unseen):
+            backend.stop(handles, term_timeout)
+            raise
+        what = f"sending SIGTERM to {len(handles)} running run(s), waiting up to {term_timeout:.0f} s"
+        progress.say("")
+        print(f"interrupted: {what} for them to checkpoint", file=sys.stderr, flush=True)
+        backend.stop(handles, term_timeout)
         print("rerun the same command to resume", file=sys.stderr, flush=True)
         return failed, elsewhere, True
     finally:
@@ -347,6 +607,11 @@ def parse_args(argv=None):
     p.add_argument("--term-timeout", type=float, default=120.0, help="seconds for SIGTERM-ed runs to checkpoint")
     p.add_argument("--print-commands", action="store_true", help="print a shell command per unfinished run, only")
     p.add_argument("--dry-run", action="store_true", help="list what would run, resume or be skipped")
+    p.add_argument("--ray", metavar="ADDRESS", help="run on a Ray cluster: auto, host:port, or local (a Ray here)")
+    p.add_argument("--ray-retries", type=int, help="tries again of a run whose Ray worker or node died (default 3)")
+    p.add_argument("--progress-every", type=float, default=60.0, help="seconds between progress lines (not a tty)")
+    p.add_argument("--export", metavar="DEST", help="copy the runs' eval.csv, args.json, config.json, summary.json "
+                   "into DEST/<run name>/ with machine-free paths, and run nothing")
     args = p.parse_args(argv)
     if args.list_presets:
         return p, args
@@ -354,6 +619,12 @@ def parse_args(argv=None):
         p.error("--results is required")
     if not args.preset and not (args.env_ids and args.configs):
         p.error("give --preset, or --env-ids and --configs")
+    if args.ray_retries is not None and (args.ray is None or args.ray_retries < 0):
+        p.error("--ray-retries needs --ray and a number >= 0")
+    if args.ray is not None and (args.print_commands or args.export):
+        p.error("--ray runs the grid: it does not go with --print-commands or --export")
+    if args.progress_every <= 0:
+        p.error("--progress-every must be > 0 seconds")
     return p, args
 
 
@@ -378,6 +649,74 @@ def list_presets(out=None):
             print(f"{'':15s}{c!r:44s} {' '.join(parse_config(c).flags)}", file=out)
 
 
+def ray_backend(args):
+    """The RayBackend of --ray, or exit with a one-line error."""
+    try:
+        import ray  # noqa: F401  (only with --ray: the scripts and the local runner never need it)
+    except ImportError:
+        sys.exit("error: --ray needs the ray package: pip install -r benchmarks/requirements.txt")
+    retries = 3 if args.ray_retries is None else args.ray_retries
+    try:
+        return RayBackend(args.ray, args.results, retries, args.term_timeout, args.workers)
+    except (ConnectionError, RuntimeError, ValueError) as e:
+        sys.exit(f"error: --ray {args.ray}: cannot connect ({type(e).__name__}: {e})")
+
+
+EXPORTED = ("eval.csv", "args.json", "config.json", "summary.json")
+
+
+def machine_free(value, results, dest):
+    """A JSON value with the results folder's path in every string replaced by dest."""
+    if isinstance(value, str):
+        return dest + value[len(results):] if value == results or value.startswith(results + os.sep) else value
+    if isinstance(value, list):
+        return [machine_free(v, results, dest) for v in value]
+    if isinstance(value, dict):
+        return {k: machine_free(v, results, dest) for k, v in value.items()}
+    return value
+
+
+def export(runs, results, script_dir, dest, out=None):
+    """--export: copy what describes each run whose folder exists (EXPORTED: no checkpoint, log, events or lock)
+    into dest/<run name>/, atomically, with machine-free paths: in config.json's command the interpreter is
+    "python", the script is relative to script_dir and the results folder is dest (as given); so is args.json's
+    runs_dir. One line per run exported."""
+    out = out or sys.stdout
+    results, script_dir = os.path.abspath(results), os.path.abspath(script_dir)
+    n = 0
+    for run in runs:
+        if not os.path.isdir(run.run_dir):
+            continue
+        target = os.path.join(dest, run.name)
+        os.makedirs(target, exist_ok=True)
+        for name in EXPORTED:
+            src = os.path.join(run.run_dir, name)
+            if not os.path.exists(src):
+                continue
+            tmp = os.path.join(target, name + ".tmp")
+            if name.endswith(".json"):
+                with open(src) as f:
+                    data = json.load(f)
+                if name == "config.json" and data.get("command"):
+                    data["command"][:2] = ["python", os.path.relpath(data["command"][1], script_dir)]
+                data = machine_free(data, results, dest)
+                with open(tmp, "w") as f:
+                    json.dump(data, f, indent=2, allow_nan=False)
+            else:
+                shutil.copyfile(src, tmp)
+            os.replace(tmp, os.path.join(target, name))
+        try:
+            with open(os.path.join(run.run_dir, "eval.csv")) as f:
+                step = list(csv.reader(f))[-1][0]
+        except (OSError, IndexError):
+            step = "none"
+        finished = os.path.exists(os.path.join(run.run_dir, "summary.json"))
+        n += 1
+        print(f"exported {run.name}: last evaluation at global_step {step}, "
+              f"{'finished' if finished else 'under way'}", file=out)
+    print(f"{n} of {len(runs)} runs exported to {dest}", file=out)
+
+
 def main(argv=None):
     parser, args = parse_args(argv)
     if args.list_presets:
@@ -387,6 +726,9 @@ def main(argv=None):
         runs = grid_from_args(args)
     except ValueError as e:
         parser.error(str(e))
+    if args.export:
+        export(runs, args.results, args.script_dir, args.export)
+        return 0
     jobs = [(run, run.state()) for run in runs]
     for run, _ in jobs:
         warn_if_changed(run)
@@ -412,10 +754,21 @@ def main(argv=None):
     missing = sorted({run.script for run in runs if not os.path.exists(run.script)})
     if missing:
         parser.error("missing script(s): " + ", ".join(missing))
-    print(f"{len(jobs)} runs in {os.path.abspath(args.results)}: {plan}; {args.workers} worker(s)")
+    results = os.path.abspath(args.results)
+    backend = LocalBackend(args.workers) if args.ray is None else ray_backend(args)
+    where = f"Ray at {args.ray}, {backend.capacity()} CPU(s)" if args.ray else f"{args.workers} worker(s)"
+    print(f"{len(jobs)} runs in {results}: {plan}; {where}", flush=True)
     todo = [(run, state) for run, state in jobs if state in ("resume", "fresh")]
     t0 = time.time()
-    failed, elsewhere, interrupted = run_pool(todo, args.workers, term_timeout=args.term_timeout)
+    try:
+        if args.ray is not None and todo:
+            backend.check_nodes()
+        failed, elsewhere, interrupted = run_pool(todo, backend, args.term_timeout, progress_every=args.progress_every)
+    except Unseen as e:
+        print(f"error: --results {results} is not visible on node {e}", file=sys.stderr)
+        return 1
+    finally:
+        backend.close()
     if interrupted:
         return 130
     done = (f"{len(todo) - len(failed) - len(elsewhere)} finished, {len(failed)} failed, {counts['done']} skipped, "

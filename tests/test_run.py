@@ -1,7 +1,9 @@
 """benchmarks/run.py: config labels, presets, commands, resume logic and the worker pool (on fake scripts)."""
 
+import io
 import json
 import os
+import re
 import shlex
 import signal
 import subprocess
@@ -487,3 +489,71 @@ def test_list_presets(capsys):
     out = capsys.readouterr().out
     for name, n in PRESET_COUNTS.items():
         assert f"{name:9s} {n:4d} runs" in out
+
+
+def test_export_copies_what_describes_the_runs_with_machine_free_paths(tmp_path, capsys, monkeypatch):
+    results = tmp_path / "res"
+    argv = ["--env-ids", "PandaPush-v3", "--configs", "Baseline", "HiER", "ISE", "--seeds", "1",
+            "--total-timesteps", "3000", "--results", str(results)]
+    done, under_way, absent = run.grid_from_args(run.parse_args(argv)[1])
+    for r in (done, under_way):
+        run.write_config(r)
+        args = {"runs_dir": str(results), "run_name": r.name, "resume": os.path.join(r.run_dir, "checkpoint.pt")}
+        (results / r.name / "args.json").write_text(json.dumps(args))
+        (results / r.name / "eval.csv").write_text("global_step,success_rate,mean_return,mean_length\n"
+                                                   "1000,0.0,-50.0,50.0\n2000,0.5,-30.0,40.0\n")
+        for junk in ("checkpoint.pt", "stdout.log", "run.lock", "events.out.tfevents.1.vm.2.0"):
+            (results / r.name / junk).write_text("x")
+    (results / done.name / "summary.json").write_text('{"best_success_rate": 0.5}')
+    monkeypatch.chdir(tmp_path)
+    assert run.main(argv + ["--export", "out/runs"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines == [f"exported {done.name}: last evaluation at global_step 2000, finished",
+                     f"exported {under_way.name}: last evaluation at global_step 2000, under way",
+                     "2 of 3 runs exported to out/runs"]
+    out = tmp_path / "out" / "runs"
+    assert sorted(os.listdir(out)) == sorted([done.name, under_way.name])
+    assert sorted(os.listdir(out / done.name)) == ["args.json", "config.json", "eval.csv", "summary.json"]
+    assert sorted(os.listdir(out / under_way.name)) == ["args.json", "config.json", "eval.csv"]
+    for r in (done, under_way):
+        text = {f: (out / r.name / f).read_text() for f in os.listdir(out / r.name)}
+        assert text["eval.csv"] == (results / r.name / "eval.csv").read_text()
+        assert str(tmp_path) not in "".join(text.values()) and ROOT not in "".join(text.values())
+        cfg, old = json.loads(text["config.json"]), json.load(open(results / r.name / "config.json"))
+        assert cfg["command"][:2] == ["python", "sac_hier.py"]
+        assert cfg["command"][cfg["command"].index("--runs-dir") + 1] == "out/runs"
+        assert cfg["command"][2:] == [c if c != str(results) else "out/runs" for c in old["command"][2:]]
+        assert cfg["commits"] == old["commits"] and cfg["config"] == old["config"]
+        args = json.loads(text["args.json"])
+        assert args == {"runs_dir": "out/runs", "run_name": r.name, "resume": f"out/runs/{r.name}/checkpoint.pt"}
+        for value in (*cfg["command"], *args.values()):
+            assert not os.path.isabs(value), value
+    assert not os.path.exists(absent.run_dir)  # export runs nothing
+
+
+STEPS = textwrap.dedent("""
+    import json, os, sys, time
+    argv = sys.argv[1:]
+    run_dir = os.path.join(argv[argv.index("--runs-dir") + 1], argv[argv.index("--run-name") + 1])
+    print("global_step=50 episodes=1", flush=True)
+    time.sleep(1.0)
+    print("global_step=100 episodes=2", flush=True)
+    open(os.path.join(run_dir, "summary.json"), "w").write("{}")
+""")
+
+
+def test_progress_line_counts_runs_and_env_steps(tmp_path):
+    (tmp_path / "steps.py").write_text(STEPS)
+    argv = ["--scripts", "steps.py", "--script-dir", str(tmp_path), "--env-ids", "E-v0", "--configs", "Baseline",
+            "HiER", "ISE", "--seeds", "1", "--total-timesteps", "100", "--results", str(tmp_path / "res")]
+    runs = run.grid_from_args(run.parse_args(argv)[1])
+    out = io.StringIO()
+    failed, elsewhere, interrupted = run.run_pool([(r, "fresh") for r in runs], 2, out=out, progress_every=0.3)
+    assert (failed, elsewhere, interrupted) == ([], [], False)
+    lines = [line for line in out.getvalue().splitlines() if line.startswith("progress: ")]
+    # while the first two run: 50 steps each printed, the third not started
+    assert any(line.startswith("progress: 0 finished, 2 running, 1 left, 0 failed; 100 of 300 env steps (33 %), ")
+               for line in lines), lines
+    assert lines[-1].startswith("progress: 3 finished, 0 running, 0 left, 0 failed; 300 of 300 env steps (100 %), ")
+    assert re.search(r"\d+ steps/s, ETA (\?|\d+:\d\d:\d\d)$", lines[1]), lines
+    assert len(lines) < 20  # at most one line per --progress-every seconds, off a terminal

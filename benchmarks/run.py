@@ -5,6 +5,8 @@
         --configs "Baseline [HER]" "HiER+ [HER]" --seeds 1 2 3 --results runs/slide
     python benchmarks/run.py --preset smoke --results runs/smoke --extra "--learning-starts 500"
     python benchmarks/run.py --preset table4 --results /shared/hier --print-commands > cmds.txt   # SLURM / parallel
+    python benchmarks/run.py --preset table3 --results /shared/hier --ray auto      # on a Ray cluster (docs/cluster.md)
+    python benchmarks/run.py --preset table3 --results runs/paper --export exported/table3
     python benchmarks/run.py --list-presets
 
 A label is the paper's name of a configuration (``Baseline [HER]``, ``HiER+ [HER] [xi=fix 0.25]``, ...; the grammar
@@ -28,7 +30,23 @@ resume); a line per finished run; failed runs (non-zero exit or no summary.json)
 log tail, and the exit code is 1. Ctrl-C or SIGTERM: the running runs get SIGTERM (they checkpoint), are waited for
 (``--term-timeout``), exit code 130; the same command resumes. ``--print-commands`` prints one shell command per
 unfinished run, with absolute paths, and nothing else (and writes their config.json); ``--dry-run`` lists what
-would run, resume or be skipped and writes nothing.
+would run, resume or be skipped and writes nothing. While the grid runs, a progress line gives runs finished /
+running / left / failed, env steps done (each run's last ``global_step=`` in its stdout.log), steps/s since the start
+and an ETA: redrawn in place on a terminal, else printed every ``--progress-every`` seconds.
+
+``--ray ADDRESS`` (``auto``, ``host:port``, or ``local``: a Ray instance in this process with ``--workers`` CPUs):
+every unfinished run is a Ray task needing one CPU that runs the same command on the node Ray picks, as many at once
+as the cluster has CPUs; the rules above hold unchanged (one dispatch loop, run_pool, over both backends). The
+results folder must be shared: each node checks for a probe file the driver wrote there, else ``error: --results
+<dir> is not visible on node <name>`` and nothing runs. A task reads its run's state when it starts, so one that
+Ray retries after its worker or node died (``--ray-retries``, default 3) resumes from the run's last checkpoint; the
+script dies with its worker; a non-zero exit is not retried. Ctrl-C / SIGTERM cancels the tasks, whose scripts get
+SIGTERM and checkpoint; exit code 130. ``ray`` is imported only with --ray.
+
+``--export DEST`` copies eval.csv, args.json, config.json and summary.json (never checkpoints, logs, events or locks)
+of every run of the plan whose folder exists into ``DEST/<run name>/``, atomically, with machine-free paths (the
+interpreter ``python``, the script relative to --script-dir, the results folder DEST as given); a line per run with
+its last evaluated step and whether it finished; it runs nothing.
 """
 
 import argparse

@@ -41,9 +41,9 @@ class Head:
         token = os.path.join(self.temp, "token")
         with open(token, "w") as f:
             f.write(secrets.token_hex(32))
-        # the agents start slowly on a loaded machine: give them minutes, not Ray's default seconds
+        # the agents start slowly on a loaded machine: give them minutes where Ray reads this (2.61 does not)
         self.env = dict(os.environ, RAY_AUTH_TOKEN_PATH=token, RAY_USAGE_STATS_ENABLED="0", OMP_NUM_THREADS="1",
-                        RAY_agent_register_timeout_ms="600000", RAY_raylet_start_wait_time_s="600")
+                        RAY_agent_register_timeout_ms="600000")
         self.port = free_port()
         cmd = [sys.executable, "-m", "ray.scripts.scripts", "start", "--head", "--block", "--num-cpus", "2",
                "--port", str(self.port), "--temp-dir", self.temp, "--include-dashboard", "false"]
@@ -53,7 +53,7 @@ class Head:
         self.log = open(os.path.join(self.temp, "head.log"), "w")
         self.proc = subprocess.Popen([*wrap, *cmd], stdout=self.log, stderr=subprocess.STDOUT, env=self.env,
                                      start_new_session=True)
-        deadline = time.time() + 300
+        deadline = time.time() + 150
         while "Ray runtime started" not in open(self.log.name).read():
             if self.proc.poll() is not None or time.time() > deadline:
                 self.stop()

@@ -56,8 +56,10 @@ class Head:
         deadline = time.time() + 150
         while "Ray runtime started" not in open(self.log.name).read():
             if self.proc.poll() is not None or time.time() > deadline:
-                self.stop()
-                raise AssertionError(f"the Ray head did not start: {open(self.log.name).read()[-3000:]}")
+                with open(self.log.name) as f:
+                    why = f.read()[-3000:]
+                self.stop()  # removes the log with the temp dir
+                raise AssertionError(f"the Ray head did not start: {why}")
             time.sleep(0.2)
         self.address = f"127.0.0.1:{self.port}"
 

@@ -507,8 +507,8 @@ def render_markdown(summary, image_prefix=None, level=2):
         f" Tables 4, 6, 7 and 9: IQM of the best success rate of {PAPER_SEEDS} runs at {PAPER_STEPS:,} steps). Ranks"
         " (1 = highest IQM) and pairwise orders are among the configs of an env that both we and the paper have, per"
         " base agent. A pair agrees when our IQM point estimates are in the paper's order; tie within CI: our two 95%"
-        " CIs overlap. Paper inside our CI: the paper's IQM lies in our 95% CI. Where the runs of an env reached"
-        " different budgets, they are scored at the matched budget."
+        " CIs overlap. Paper inside our CI: the paper's IQM lies in our 95% CI (not tested on one run). Where the runs"
+        " of an env reached different budgets, they are scored at the matched budget."
     )
     for env in summary["envs_order"]:
         pc = summary["paper_comparison"][env]
@@ -519,12 +519,21 @@ def render_markdown(summary, image_prefix=None, level=2):
         paper = [f"{x:.2f} ({t})" if x == x else "-" for x, t in zip(r.paper_iqm, r.paper_table)]
         cols = {"Config": r.index, "Seeds": r.n_runs, "Budget": r.budget.map("{:,}".format)}
         cols.update({f"IQM ({what}) [95% CI]": _est(r, "iqm"), "Paper IQM (best, 5e5 steps)": paper})
-        cols["Paper inside our CI"] = r.paper_inside_ci.map({True: "yes", False: "no", None: "-"})
+        cols["Paper inside our CI"] = list(map(_inside, r.paper_inside_ci, r.n_runs))
         cols.update({"Our rank": r.our_rank.map(_rank), "Paper rank": r.paper_rank.map(_rank)})
         out += [*md_table(pd.DataFrame(cols)), "", pc["sentence"], "", pc["caveat"]]
     if summary["notes"]:
         out += ["", f"{h} Notes", "", *[f"- {n}" for n in summary["notes"]]]
     return "\n".join(out).rstrip("\n") + "\n"
+
+
+def _inside(inside, n_runs):
+    """yes / no: the paper's IQM in our 95% CI; one run: a CI of one run is its score, no test; -: no paper IQM."""
+    if inside is None:
+        return "-"
+    if n_runs < 2:
+        return "one run"
+    return "yes" if inside else "no"
 
 
 def _rank(x):

@@ -95,3 +95,29 @@ def test_link_checker_catches_broken_links(tmp_path):
     assert broken_links(str(page), root=str(tmp_path)) == expected
     assert broken_links(str(page), root=str(tmp_path / "sub"))[0] == "a.md: outside the repository"
     assert anchors(README) >= {"results", "set-up-and-run"}
+
+
+EXCERPT = re.compile(r'^```python title="([^"]+)"\n(.*?)^```', flags=re.S | re.M)  # a quoted excerpt of a file
+
+
+def stale_excerpts(path, root=ROOT):
+    """The ```python title="FILE"``` blocks of a page that are no longer lines of FILE, verbatim and in a row."""
+    bad = []
+    for name, block in EXCERPT.findall(open(path, encoding="utf-8").read()):
+        quoted = block.rstrip("\n").split("\n")
+        source = open(os.path.join(root, name), encoding="utf-8").read().split("\n")
+        windows = (source[i : i + len(quoted)] for i in range(len(source) - len(quoted) + 1))
+        if quoted not in windows:
+            bad.append(f"{name}: {quoted[0].strip()} ...")
+    return bad
+
+
+def test_the_code_excerpts_of_the_docs_are_the_code(tmp_path):
+    pages = [p for p in PAGES if EXCERPT.search(open(p, encoding="utf-8").read())]
+    assert os.path.join(ROOT, "docs", "method.md") in pages
+    assert {p: stale_excerpts(p) for p in pages} == {p: [] for p in pages}
+    # the check fails on an excerpt that has drifted from its file
+    (tmp_path / "a.py").write_text("x = 1\ny = 2\nz = 3\n")
+    page = tmp_path / "page.md"
+    page.write_text('```python title="a.py"\ny = 2\nz = 3\n```\n\n```python title="a.py"\nx = 1\nz = 3\n```\n')
+    assert stale_excerpts(str(page), root=str(tmp_path)) == ["a.py: x = 1 ..."]

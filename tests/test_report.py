@@ -514,6 +514,10 @@ def test_paper_ordering_agrees(tmp_path):
     assert rows.loc["HiER+ [HER]", "iqm_lo"] <= 0.82 <= rows.loc["HiER+ [HER]", "iqm_hi"]
     assert rows.paper_inside_ci.tolist() == [False, False, True]
     assert "| 0.82 (Tab. 4) | yes | 1 | 1 |" in md
+    one = tmp_path / "one"  # one run: its CI is its score, so the paper's IQM is not tested against it
+    write_seeds(one, "h", [0.81], hier=True)
+    assert "| HiER [HER] | 1 | 3,000 | 0.810 [0.810, 0.810] | 0.81 (Tab. 4) | one run |" in report.render_markdown(
+        summarize(one))
 
 
 def test_paper_ordering_disagrees_and_tie_within_ci(tmp_path):

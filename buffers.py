@@ -413,6 +413,8 @@ class HighlightBuffer(ReplayBuffer):
         self.xi_min, self.xi_max = float(xi_min), float(xi_max)
         self.xi = float(xi)
         self.lam = self.update_lambda(0)
+        self.offered = 0  # episodes offered to store_episode (for the logs: the share admitted)
+        self.admitted = 0  # of them, the episodes stored
 
     def update_lambda(self, global_step: int) -> float:
         """Alg. 1 line 15: lambda_j from the timestep (Eq. 2) or the past returns (Eq. 3)."""
@@ -434,8 +436,10 @@ class HighlightBuffer(ReplayBuffer):
     def store_episode(self, transitions: tuple, R: float, global_step: int) -> bool:
         """Alg. 1 lines 15-18: store the episode iff R > lambda_j; return whether stored."""
         stored = R > self.update_lambda(global_step)  # strictly greater
+        self.offered += 1
         if stored:
             self.add(*transitions)
+            self.admitted += 1
         self.returns.append(R)
         return bool(stored)
 
@@ -455,13 +459,15 @@ class HighlightBuffer(ReplayBuffer):
 
     def state_dict(self) -> dict:
         d = super().state_dict()
-        d.update(lam=self.lam, xi=self.xi, returns=self.returns.state_dict())
+        d.update(lam=self.lam, xi=self.xi, returns=self.returns.state_dict(), offered=self.offered,
+                 admitted=self.admitted)
         return d
 
     def load_state_dict(self, d: dict) -> None:
         super().load_state_dict(d)
         self.lam, self.xi = float(d["lam"]), float(d["xi"])
         self.returns.load_state_dict(d["returns"])
+        self.offered, self.admitted = int(d["offered"]), int(d["admitted"])
 
 
 def sample_mixed(b_ser: ReplayBuffer, b_hier: HighlightBuffer | None, batch_size: int,

@@ -34,14 +34,18 @@ from buffers import PROFILES, Window, profile
 def quiet():
     """Silence what C extensions print to stdout / stderr inside the block (pybullet's build time and argv lines,
     gymnasium-robotics' import notice); Python exceptions still propagate and are shown."""
-    sys.stdout.flush(), sys.stderr.flush()
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
     saved, devnull = (os.dup(1), os.dup(2)), os.open(os.devnull, os.O_WRONLY)
     try:
-        os.dup2(devnull, 1), os.dup2(devnull, 2)
+        for fd in (1, 2):
+            os.dup2(devnull, fd)
         yield
     finally:
-        sys.stdout.flush(), sys.stderr.flush()
-        os.dup2(saved[0], 1), os.dup2(saved[1], 2)
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+        for fd in (1, 2):
+            os.dup2(saved[fd - 1], fd)
         for fd in (*saved, devnull):
             os.close(fd)
 

@@ -5,9 +5,12 @@
 import csv
 import fcntl
 import importlib.util
+import itertools
 import json
 import os
+import pickle
 import random
+import re
 import signal
 import sys
 import time
@@ -20,6 +23,7 @@ import torch
 import torch.nn as nn
 import tyro
 from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
 
 import buffers
 import curriculum
@@ -44,6 +48,8 @@ class Args:
     run_name: Optional[str] = None  # the run folder's name (default: {env_id}__{exp_name}__{seed}__{unix time})
     checkpoint_freq: int = 50_000  # env steps between checkpoints, at episode ends (0: only on SIGINT / SIGTERM)
     resume: Optional[str] = None  # a checkpoint.pt to continue, with its saved configuration, in its run folder
+    eval_only: bool = False  # with --resume: only evaluate its policy (--eval-episodes, c = 1); writes no run file
+    progress_bar: bool = sys.stderr.isatty()  # a bar on stderr: steps, SPS, eval success, ETA (default: on a terminal)
 
     # Algorithm specific arguments
     env_id: str = "PandaSlide-v3"  # the id of the goal-conditioned environment
@@ -110,8 +116,8 @@ class Args:
     ise_psi_shift: float = 0.2  # Delta of Eq. 7: shift over the mean eval success rate (control-adaptive)
     ise_psi_max: float = 0.9  # psi_max of Eq. 7 (control-adaptive)
     ise_eval_w: int = 3  # control-adaptive: number of last eval success rates averaged in Eq. 7
-    may_change_on_resume = ("resume checkpoint_freq runs_dir run_name threads cuda track wandb_project_name "
-                            "wandb_entity capture_video save_model log_freq").split()  # not a flag: placement, logging
+    may_change_on_resume = ("resume eval_only checkpoint_freq runs_dir run_name threads cuda track wandb_project_name "
+                            "wandb_entity capture_video save_model log_freq progress_bar").split()  # placement, logging
 
     def __post_init__(self):  # bad input exits naming the flag, before anything starts (components check their own)
         rules = ((">= 1", lambda v: v >= 1, "total_timesteps batch_size buffer_size hier_buffer_size update_every "
@@ -122,11 +128,15 @@ class Args:
                  (">= 0", lambda v: v >= 0, "exploration_noise"))  # the agent's own
         bad = [f"--{k.replace('_', '-')} must be {rule}, got {getattr(self, k)}"
                for rule, ok, keys in rules for k in keys.split() if not ok(getattr(self, k))]
-        bad += [f"--{k.replace('_', '-')} needs {m} (pip install {m})" for k, m in (("capture_video", "moviepy"),
-                ("track", "wandb")) if getattr(self, k) and not importlib.util.find_spec(m)]
+        for k, module in (("capture_video", "moviepy"), ("track", "wandb")):
+            if getattr(self, k) and not importlib.util.find_spec(module):
+                bad.append(f"--{k.replace('_', '-')} needs {module} (pip install {module})")
         curriculum.register_paper_mazes()
-        bad += [f"--env-id {self.env_id!r} is not a registered environment (e.g. PandaSlide-v3, FetchSlide-v4, "
-                "PointMaze-S-v3, PointMaze-Wall-v3)"] if self.env_id not in gym.registry else []
+        if self.env_id not in gym.registry:
+            bad.append(f"--env-id {self.env_id!r} is not a registered environment (e.g. PandaSlide-v3, FetchSlide-v4, "
+                       "PointMaze-S-v3, PointMaze-Wall-v3)")
+        if self.eval_only and self.resume is None:
+            bad.append("--eval-only needs --resume <checkpoint.pt>: the run whose policy it evaluates")
         if bad:
             sys.exit("error: " + "\nerror: ".join(bad))
 
@@ -222,23 +232,46 @@ def rng_state(env, rngs, state=None):
     if state is None:
         return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
                 "cuda": torch.cuda.get_rng_state_all(), **{k: g.bit_generator.state for k, g in gens.items()}}
-    random.setstate(state["python"]), np.random.set_state(state["numpy"]), torch.set_rng_state(state["torch"])
+    random.setstate(state["python"])
+    np.random.set_state(plain(state["numpy"], numpy=True))
+    torch.set_rng_state(state["torch"])
     torch.cuda.set_rng_state_all(state["cuda"])
     for k, g in gens.items():
         g.bit_generator.state = state[k]
 
 
+def plain(x, numpy=False):
+    """x with the numpy arrays in its dicts, lists and tuples as tensors (numpy=True: back), sharing their memory:
+    a checkpoint holds tensors and plain data only, which is all that torch.load(weights_only=True) reads."""
+    if isinstance(x, dict):
+        return {k: plain(v, numpy) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return type(x)(plain(v, numpy) for v in x)
+    if numpy:
+        return x.numpy() if isinstance(x, torch.Tensor) else x
+    return torch.from_numpy(x) if isinstance(x, np.ndarray) else x
+
+
 if __name__ == "__main__":
-    args, ckpt = tyro.cli(Args), None
+    args = tyro.cli(Args)
+    ckpt = None
     if args.resume:  # the saved configuration; the flags given now on top of it, refused unless placement or logging
-        try:
-            ckpt = torch.load(args.resume, map_location="cpu", weights_only=False)
-            if (saved_algo := ckpt["args"]["algo"]) != ALGO:
+        try:  # weights_only: tensors and plain data; a file holding any other pickled object is refused unread
+            ckpt = torch.load(args.resume, map_location="cpu", weights_only=True)
+            saved_algo = ckpt["args"]["algo"]
+            if saved_algo != ALGO:
                 sys.exit(f"error: --resume {args.resume!r}: written by {saved_algo}_hier.py, not {ALGO}_hier.py")
             saved = Args(**{f.name: ckpt["args"][f.name] for f in fields(Args)})
-        except Exception as e:  # truncated or foreign
-            sys.exit(f"error: --resume {args.resume!r} is not a readable checkpoint ({type(e).__name__}: {e})")
-        args = tyro.cli(Args, default=replace(saved, resume=args.resume))
+        except Exception as e:  # truncated, foreign, or holding objects
+            objects = re.findall(r"GLOBAL ([\w.]+)", str(e))  # what torch refused to load
+            if objects:
+                sys.exit(f"error: --resume {args.resume!r} holds objects other than tensors and plain data "
+                         f"({', '.join(objects)}): refused, nothing in it ran")
+            reason = type(e).__name__ if isinstance(e, pickle.UnpicklingError) else f"{type(e).__name__}: {e}"
+            sys.exit(f"error: --resume {args.resume!r} is not a readable checkpoint ({reason})")
+        args = tyro.cli(Args, default=replace(saved, resume=args.resume, progress_bar=args.progress_bar))
+        if args.eval_only:  # watching a policy: as many episodes as asked for
+            saved = replace(saved, eval_episodes=args.eval_episodes)
         diff = [f"--{k.replace('_', '-')}: checkpoint {v!r}, now {getattr(args, k)!r}"
                 for k, v in asdict(saved).items() if k not in Args.may_change_on_resume and getattr(args, k) != v]
         if diff:
@@ -247,8 +280,9 @@ if __name__ == "__main__":
     # TRY NOT TO MODIFY: the envs, resolved defaults (recorded in args.json), the components
     run_name = args.run_name or f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     run_dir = os.path.dirname(os.path.abspath(args.resume)) if ckpt else os.path.join(args.runs_dir, run_name)
-    run_name, ckpt_path = os.path.basename(run_dir), os.path.join(run_dir, "checkpoint.pt")
-    video_dir = f"videos/{run_name}" if args.capture_video else None
+    video_dir = None  # --capture-video: videos/{run name} once the run folder is ours; --eval-only: in the run folder
+    if args.eval_only and args.capture_video:
+        video_dir = os.path.join(run_dir, "videos", f"eval-only-{ckpt['global_step']}")
 
     def make_envs():  # the training env (E2H-ISE wraps it) and the separate evaluation env (c = 1)
         return (make_env(args.env_id, args.seed, args.success_ends_episode, ise=args.ise != "none"),
@@ -259,7 +293,8 @@ if __name__ == "__main__":
         compute_reward, compute_terminated, success_key = curriculum.goal_env_functions(env, args.success_ends_episode)
     except (gym.error.Error, ValueError, TypeError) as e:
         sys.exit(f"error: cannot build --env-id {args.env_id!r} with --ise {args.ise}: {e}")
-    if (H := env.spec.max_episode_steps) is None:
+    H = env.spec.max_episode_steps  # the horizon
+    if H is None:
         sys.exit(f"error: --env-id {args.env_id!r} has no time limit (max_episode_steps); HiER needs episodes")
     resolved = {"gamma": 1.0 if curriculum.env_family(env) == "maze" else 0.95, "hier_lambda_start": -float(H),
                 "hier_lambda_end": -H / 5.0, "hier_ama_lambda0": -float(H), "hier_ama_lambda_max": -H / 5.0,
@@ -281,37 +316,10 @@ if __name__ == "__main__":
         sys.exit(f"error: {e}")
     episode, eval_episode = [buffers.Episode(H, obs_dim - goal_dim, goal_dim, act_dim) for _ in range(2)]  # E; eval's
 
-    # TRY NOT TO MODIFY: the run folder, owned by one process (an OS lock, freed when it dies, SIGKILL too), logging
-    try:
-        os.makedirs(run_dir, exist_ok=True)
-        fcntl.flock(lock := open(os.path.join(run_dir, "run.lock"), "a+"), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        if not ckpt and {"args.json", "checkpoint.pt"} & set(os.listdir(run_dir)):
-            sys.exit(f"error: the run folder {run_dir!r} (--runs-dir, --run-name) holds a run already: continue it "
-                     f"with --resume {ckpt_path}, or start a new run with another --run-name")
-        lock.truncate(0), lock.write(str(os.getpid())), lock.flush()  # the owner's pid, for the message below
-        if not ckpt:
-            with open(os.path.join(run_dir, "args.json"), "w") as f:
-                json.dump({**asdict(args), "algo": ALGO, "run_name": run_name, "horizon": H}, f, indent=2)
-        eval_file = open(os.path.join(run_dir, "eval.csv"), "w", newline="")
-    except BlockingIOError:
-        sys.exit(f"error: the run folder {run_dir!r} is in use by pid {open(lock.name).read() or '?'}; left untouched")
-    except OSError as e:
-        sys.exit(f"error: --runs-dir {args.runs_dir!r}: cannot write the run folder {run_dir!r} ({e.strerror})")
-    if args.track:
-        import wandb
-        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
-                   config=vars(args), name=run_name, save_code=True)
-    start_step = ckpt["global_step"] + 1 if ckpt else 1
-    writer = SummaryWriter(run_dir, purge_step=start_step if ckpt else None)  # a resumed run drops later events
-    writer.add_text("hyperparameters",
-                    "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
-    eval_rows = ckpt["eval_rows"] if ckpt else []  # the eval history; eval.csv is rewritten from it on resume
-    eval_csv = csv.writer(eval_file)
-    eval_csv.writerows([["global_step", "success_rate", "mean_return", "mean_length"], *eval_rows])
-    eval_file.flush()
-
     # TRY NOT TO MODIFY: seeding
-    random.seed(args.seed), np.random.seed(args.seed), torch.manual_seed(args.seed)
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
     torch.set_num_threads(args.threads or len(os.sched_getaffinity(0)))
     torch.set_flush_denormal(True)  # denormal floats slow the ReLU backward on CPU ~10x
@@ -360,16 +368,83 @@ if __name__ == "__main__":
         return td.detach().abs().mean(0), {"qf_loss": qf_loss.detach(), "actor_loss": actor_loss.detach(),
                                            "qf_values": q.detach().mean()}
 
+    # TRY NOT TO MODIFY: --eval-only: watch the checkpoint's policy; no lock, no run file: a run training there goes on
+    if args.eval_only:
+        actor.load_state_dict(ckpt["agent"]["actor"])
+        success, ret, length = evaluate(actor, eval_env, args.eval_episodes, success_key, rngs["eval"], eval_episode)
+        print(f"eval-only: {args.resume} (global_step={ckpt['global_step']}), {args.eval_episodes} episodes at c = 1: "
+              f"success_rate={success:.6g} mean_return={ret:.6g} mean_length={length:.6g}")
+        env.close()
+        eval_env.close()  # writes the last video
+        if video_dir:
+            print(f"videos: {video_dir}")
+        sys.exit(0)
+
+    # TRY NOT TO MODIFY: the run folder, owned by one process (an OS lock, freed when it dies, SIGKILL too), logging
+    if not (ckpt or args.run_name):  # a default name never collides: if its folder exists, the next, __2, __3, ...
+        base_dir = run_dir
+        for n in itertools.count(2):
+            try:
+                os.makedirs(run_dir)  # exclusive: one process creates it
+                break
+            except FileExistsError:
+                run_dir = f"{base_dir}__{n}"
+            except OSError:
+                break  # reported below
+        if run_dir != base_dir:
+            print(f"the run folder {base_dir!r} exists: this run is {run_dir!r}", flush=True)
+    run_name = os.path.basename(run_dir)
+    ckpt_path = os.path.join(run_dir, "checkpoint.pt")
+    try:
+        os.makedirs(run_dir, exist_ok=True)
+        lock = open(os.path.join(run_dir, "run.lock"), "a+")
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)  # held until this process ends
+        if not ckpt and {"args.json", "checkpoint.pt"} & set(os.listdir(run_dir)):
+            sys.exit(f"error: the run folder {run_dir!r} (--runs-dir, --run-name) holds a run already: continue it "
+                     f"with --resume {ckpt_path}, or start a new run with another --run-name")
+        lock.truncate(0)
+        lock.write(str(os.getpid()))  # the owner's pid, for the message below
+        lock.flush()
+        if not ckpt:
+            with open(os.path.join(run_dir, "args.json"), "w") as f:
+                json.dump({**asdict(args), "algo": ALGO, "run_name": run_name, "horizon": H}, f, indent=2)
+        eval_file = open(os.path.join(run_dir, "eval.csv"), "w", newline="")
+    except BlockingIOError:
+        sys.exit(f"error: the run folder {run_dir!r} is in use by pid {open(lock.name).read() or '?'}; left untouched")
+    except OSError as e:
+        sys.exit(f"error: --runs-dir {args.runs_dir!r}: cannot write the run folder {run_dir!r} ({e.strerror})")
+    if args.capture_video:  # fresh envs, the evaluation env recording into videos/{run name}
+        video_dir = f"videos/{run_name}"
+        env.close()
+        eval_env.close()
+        env, eval_env = make_envs()
+    if args.track:
+        import wandb
+        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
+                   config=vars(args), name=run_name, save_code=True)
+    start_step = ckpt["global_step"] + 1 if ckpt else 1
+    writer = SummaryWriter(run_dir, purge_step=start_step if ckpt else None)  # a resumed run drops later events
+    writer.add_text("hyperparameters",
+                    "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    eval_rows = ckpt["eval_rows"] if ckpt else []  # the eval history; eval.csv is rewritten from it on resume
+    eval_csv = csv.writer(eval_file)
+    eval_csv.writerows([["global_step", "success_rate", "mean_return", "mean_length"], *eval_rows])
+    eval_file.flush()
+
     # TRY NOT TO MODIFY: resume, signals
     stats = {"ep_count": 0, "n_updates": 0, "best_eval": None, "last_eval": None}
-    parts = {**agent, "b_ser": b_ser, "b_hier": b_hier, "episode": episode, "ise": ise}  # all with a state_dict
+    parts = {"b_ser": b_ser, "b_hier": b_hier, "episode": episode, "ise": ise}  # numpy state: tensors in checkpoints
+    parts = {k: part for k, part in parts.items() if part is not None}
     if ckpt:
+        for k, module in agent.items():
+            module.load_state_dict(ckpt["agent"][k])
         for k, part in parts.items():
-            part is None or part.load_state_dict(ckpt["parts"][k])
+            part.load_state_dict(plain(ckpt["parts"][k], numpy=True))
         stats = ckpt["stats"]
         rng_state(env, rngs, ckpt["rng"])
         print(f"resumed {run_dir} at global_step={ckpt['global_step']}", flush=True)
-    last_ckpt_step, stop = start_step - 1, []  # stop: the signals received; the run checkpoints at the episode end
+    last_ckpt_step = start_step - 1
+    stop = []  # the signals received; the run checkpoints at the end of the episode
 
     def on_signal(signum, frame):
         if stop:
@@ -383,6 +458,7 @@ if __name__ == "__main__":
     # TRY NOT TO MODIFY: start the game
     start_time = log_time = time.time()
     log_step, losses, need_reset, beta = start_step - 1, None, True, args.per_beta0
+    bar = tqdm(total=args.total_timesteps, initial=start_step - 1, unit="step", disable=not args.progress_bar)
     for global_step in range(start_step, args.total_timesteps + 1):
         if need_reset:  # Algorithm 1 lines 6 and 21: s <- mu_0(c_j)
             if args.ise != "none":
@@ -438,39 +514,51 @@ if __name__ == "__main__":
         if global_step % args.eval_freq == 0 or global_step == args.total_timesteps:  # Algorithm 1 lines 32-34; the end
             row = [global_step, *evaluate(actor, eval_env, args.eval_episodes, success_key, rngs["eval"], eval_episode,
                                           b_hier if args.hier_include_eval else None, global_step)]
-            stats["last_eval"], stats["best_eval"] = row[1], max(stats["best_eval"] or 0.0, row[1])
+            stats["last_eval"] = row[1]
+            stats["best_eval"] = max(stats["best_eval"] or 0.0, row[1])
             ise.record_eval(row[1])
             eval_rows.append(row)
-            eval_csv.writerow(row), eval_file.flush()
+            eval_csv.writerow(row)
+            eval_file.flush()
+            bar.set_postfix_str(f"eval/success_rate={row[1]:.3g}", refresh=False)
             for k, v in zip(("success_rate", "mean_return", "mean_length"), row[1:]):
                 writer.add_scalar(f"eval/{k}", v, global_step)
 
         if global_step % args.log_freq == 0:
             sps = int((global_step - log_step) / max(time.time() - log_time, 1e-9))
             log_step, log_time = global_step, time.time()
-            scalars = {"charts/SPS": sps, "ise/c": ise.c, **({"per/beta": beta} if args.per else {}),
-                       **{f"losses/{k}": v.item() for k, v in (losses or {}).items()}, **({} if b_hier is None else
-                       {"hier/lambda": b_hier.lam, "hier/xi": b_hier.xi, "hier/buffer_size": len(b_hier)})}
+            scalars = {"charts/SPS": sps, "ise/c": ise.c}
+            if args.per:
+                scalars["per/beta"] = beta
+            scalars.update({f"losses/{k}": v.item() for k, v in (losses or {}).items()})
+            if b_hier is not None:  # admitted_share: of all episodes offered to B_hier so far, the share it stored
+                scalars.update({"hier/lambda": b_hier.lam, "hier/xi": b_hier.xi, "hier/buffer_size": len(b_hier),
+                                "hier/admitted_share": b_hier.admitted / max(b_hier.offered, 1)})
             for k, v in scalars.items():
                 writer.add_scalar(k, v, global_step)
-            print(f"global_step={global_step} episodes={stats['ep_count']} eval/success_rate={stats['last_eval']} "
-                  + " ".join(f"{k}={v:.6g}" for k, v in scalars.items()), flush=True)
+            bar.write(f"global_step={global_step} episodes={stats['ep_count']} eval/success_rate={stats['last_eval']} "
+                      + " ".join(f"{k}={v:.6g}" for k, v in scalars.items()))  # stdout, above the bar
+            sys.stdout.flush()
 
         # TRY NOT TO MODIFY: checkpoint at an episode end (atomic write: a crash keeps the last good one)
         if need_reset and (stop or args.checkpoint_freq and global_step - last_ckpt_step >= args.checkpoint_freq):
             torch.save({"args": {**vars(args), "algo": ALGO}, "global_step": global_step, "eval_rows": eval_rows,
-                        "stats": stats, "parts": {k: p.state_dict() for k, p in parts.items() if p is not None},
-                        "rng": rng_state(env, rngs)}, ckpt_path + ".tmp")
+                        "stats": stats, "agent": {k: module.state_dict() for k, module in agent.items()},
+                        "parts": plain({k: part.state_dict() for k, part in parts.items()}),
+                        "rng": plain(rng_state(env, rngs))}, ckpt_path + ".tmp")
             os.replace(ckpt_path + ".tmp", ckpt_path)
             last_ckpt_step = global_step
             if stop:
-                writer.close(), eval_file.close()
+                for f in (bar, writer, eval_file):
+                    f.close()
                 print(f"stopped at step {global_step}; resume with:\n  python {sys.argv[0]} --resume {ckpt_path}")
                 sys.exit(128 + stop[0])
             state = rng_state(env, rngs)  # fresh envs, as a resumed run has (PyBullet keeps solver state across resets)
-            env.close(), eval_env.close()
+            env.close()
+            eval_env.close()
             env, eval_env = make_envs()
             rng_state(env, rngs, state)
+        bar.update()
 
     wall = time.time() - start_time
     with open(os.path.join(run_dir, "summary.json"), "w") as f:  # null where no evaluation ran: strict JSON
@@ -479,4 +567,5 @@ if __name__ == "__main__":
                    "wall_time_s": wall, "sps": (args.total_timesteps - start_step + 1) / wall}, f, indent=2)
     if args.save_model:
         torch.save((actor.state_dict(), qf.state_dict()), os.path.join(run_dir, f"{args.exp_name}.cleanrl_model"))
-    eval_file.close(), env.close(), eval_env.close(), writer.close()
+    for f in (bar, eval_file, env, eval_env, writer):
+        f.close()

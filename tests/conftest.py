@@ -46,10 +46,12 @@ def run_script(script, args, runs_dir, timeout=600, run_name="run"):
     return proc, os.path.join(str(runs_dir), run_name)
 
 
-def start_script(script, args, runs_dir, run_name="run"):
-    """Start `python script args --runs-dir runs_dir --run-name run_name` in the background; returns the Popen."""
-    cmd = [sys.executable, os.path.join(ROOT, script), *args, "--runs-dir", str(runs_dir), "--run-name", run_name,
-           "--threads", "1"]
+def start_script(script, args, runs_dir, run_name="run", python=(sys.executable,)):
+    """Start `python script args --runs-dir runs_dir --run-name run_name` in the background; returns the Popen.
+    run_name None: the script's default name; python: the command that runs the script."""
+    cmd = [*python, os.path.join(ROOT, script), *args, "--runs-dir", str(runs_dir), "--threads", "1"]
+    if run_name is not None:
+        cmd += ["--run-name", run_name]
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(runs_dir), env=env)
 

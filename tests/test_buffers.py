@@ -596,3 +596,36 @@ def test_highlight_state_dict_round_trip():
     assert (other.lam, other.xi) == (buf.lam, buf.xi)
     assert other.returns.state_dict() == buf.returns.state_dict()
     assert other.update_lambda(0) == buf.update_lambda(0) == pytest.approx(10 - 37.5)
+    assert (other.offered, other.admitted) == (buf.offered, buf.admitted) == (3, 2)  # -60 is not above lambda_0 -50
+
+
+def test_highlight_counts_offered_and_admitted_episodes():
+    buf = hier(lambda_mode="fix", lambda_fix=-20.0)
+    ep = make_episode(T=2)
+    for R in (-30.0, -20.0, -10.0, -5.0):  # strictly greater than lambda: the last two
+        buf.store_episode(ep.transitions(), R, 0)
+    assert (buf.offered, buf.admitted, len(buf)) == (4, 2, 4)
+
+
+def plain_leaves(x):
+    """The leaves of nested dicts / lists / tuples that are neither numpy arrays nor plain python data."""
+    if isinstance(x, dict):
+        return [leaf for v in x.values() for leaf in plain_leaves(v)]
+    if isinstance(x, (list, tuple)):
+        return [leaf for v in x for leaf in plain_leaves(v)]
+    plain = isinstance(x, (np.ndarray, str, int, float, bool, type(None))) and not isinstance(x, np.generic)
+    return [] if plain else [x]  # np.float64 is a float: numpy scalars are not plain
+
+
+def test_state_dicts_hold_arrays_and_plain_data_only():
+    """The scripts turn the arrays into tensors for torch.load(weights_only=True): a numpy scalar would be refused."""
+    per = PrioritizedReplayBuffer(10, 3, 2)
+    per.add(*rows(0, 4))
+    per.update_priorities(np.arange(4), np.float32([0.5, 1, 2, 3]))
+    buf = hier(lambda_mode="ama", ama_w=2, xi_mode="prioritized")
+    ep = make_episode(T=3)
+    for R in (np.float32(-40.0), -30.0, -20.0):  # whatever the caller passes
+        buf.store_episode(ep.transitions(), R, 0)
+    buf.update_xi(np.float32(1.0), np.float64(2.0))
+    for part in (per, buf, ep):
+        assert plain_leaves(part.state_dict()) == []

@@ -2,8 +2,10 @@
 folder (run.lock), so a second start or resume is refused at once and touches nothing; the OS frees the lock when
 the process dies, SIGKILL included; benchmarks/run.py skips a run that is running elsewhere."""
 import fcntl
+import json
 import os
 import signal
+import sys
 import time
 
 import pytest
@@ -56,6 +58,34 @@ def test_second_start_is_refused_while_the_first_runs_then_the_finished_folder_i
     assert third.returncode == 1 and "holds a run already" in third.stderr and "--run-name" in third.stderr
     assert f"--resume {os.path.join(run_dir, 'checkpoint.pt')}" in third.stderr
     assert read_eval(run_dir) == rows
+
+
+SAME_SECOND = """import runpy, sys, time
+real_time, t0 = time.time, time.time()
+time.time = lambda: 1_700_000_000.0 + (real_time() - t0) / 1000  # every process started with it: the same second
+sys.argv = sys.argv[1:]
+runpy.run_path(sys.argv[0], run_name="__main__")
+"""
+
+
+@pytest.mark.slow
+def test_default_run_names_never_collide(tmp_path):
+    """`python sac_hier.py --hier & python sac_hier.py &`: the same default name; each run gets its own folder."""
+    (tmp_path / "same_second.py").write_text(SAME_SECOND)
+    python = (sys.executable, str(tmp_path / "same_second.py"))
+    args = TINY + ["--env-id", "PandaReach-v3", "--total-timesteps", "200"]
+    procs = [start_script("sac_hier.py", args + flags, tmp_path, None, python) for flags in (["--hier"], [])]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [err[-2000:] for _, err in outs]
+    name = "PandaReach-v3__sac_hier__1__1700000000"
+    assert sorted(f for f in os.listdir(tmp_path) if f.startswith("PandaReach")) == [name, name + "__2"]
+    for folder in (name, name + "__2"):
+        assert os.path.exists(tmp_path / folder / "summary.json")
+        assert json.loads((tmp_path / folder / "args.json").read_text())["run_name"] == folder
+    hier = {json.loads((tmp_path / f / "args.json").read_text())["hier"] for f in (name, name + "__2")}
+    assert hier == {True, False}  # one folder per run
+    notes = [out for out, _ in outs if f"the run folder {str(tmp_path / name)!r} exists: this run is" in out]
+    assert len(notes) == 1
 
 
 @pytest.mark.slow

@@ -127,6 +127,23 @@ def test_missing_or_corrupt_checkpoint(agent, checkpoint, content, tmp_path):
     assert ("No such file or directory" if content is None else "not a readable checkpoint") in proc.stderr, proc.stderr
 
 
+def test_a_checkpoint_holding_other_objects_is_refused_unread(agent, tmp_path):
+    """torch.load(weights_only=True): a pickled object that would run a command on loading is refused, not run."""
+    marker = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return os.system, (f"touch {marker}",)
+
+    path = str(tmp_path / "checkpoint.pt")
+    torch.save({"args": {"algo": agent[: -len("_hier.py")]}, "global_step": 1, "payload": Payload()}, path)
+    proc, _ = run_script(agent, ["--resume", path], tmp_path, timeout=120)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert f"error: --resume {path!r} holds objects other than tensors and plain data (posix.system)" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not marker.exists()
+
+
 def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(agent, tmp_path):
     """A huge critic learning rate overflows Q within a few updates: the run stops and names step and loss."""
     args = TINY + ["--env-id", "FetchPush-v4", "--q-lr", "1e30", "--learning-starts", "210", "--checkpoint-freq",

@@ -9,9 +9,13 @@ from conftest import ROOT, TINY, read_eval, run_script
 
 
 def test_tiny_run(agent, tmp_path):
-    args = TINY + ["--env-id", "PandaPush-v3", "--hier", "--per", "--ise", "self-paced", "--checkpoint-freq", "100"]
+    args = TINY + ["--env-id", "PandaPush-v3", "--hier", "--per", "--ise", "self-paced", "--checkpoint-freq", "100",
+                   "--progress-bar"]  # forced on, though stderr is not a terminal here
     proc, run_dir = run_script(agent, args, tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "300/300" in proc.stderr and "step/s" in proc.stderr  # the bar: steps, SPS, ETA
+    assert "eval/success_rate=" in proc.stderr.split("150/300")[-1]  # the last eval success, once there is one
+    assert "global_step=300 " in proc.stdout  # the log lines stay
     assert [r[0] for r in read_eval(run_dir)] == ["global_step", "150", "300"]
     assert "argv[" not in proc.stdout + proc.stderr  # pybullet's start-up noise is quieted
     summary = json.loads(open(os.path.join(run_dir, "summary.json")).read(), parse_constant=lambda c: 1 / 0)
@@ -20,8 +24,10 @@ def test_tiny_run(agent, tmp_path):
 
 
 def test_eval_freq_beyond_the_budget_evaluates_at_the_end(agent, tmp_path):
-    proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", "--eval-freq", "1000"], tmp_path)
+    proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", "--eval-freq", "1000", "--no-progress-bar"],
+                               tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "step/s" not in proc.stderr and "global_step=300 " in proc.stdout  # forced off: no bar, the log lines
     assert [r[0] for r in read_eval(run_dir)] == ["global_step", "300"]
     summary = json.loads(open(os.path.join(run_dir, "summary.json")).read(), parse_constant=lambda c: 1 / 0)
     assert summary["best_success_rate"] == summary["last_success_rate"] == float(read_eval(run_dir)[1][1])

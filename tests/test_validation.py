@@ -70,6 +70,11 @@ def test_agent_flags(agent, capsys):
         assert normalise(message) in (args_error(agent, argv, capsys) or "")
 
 
+def test_eval_only_needs_resume(agent, capsys):
+    err = args_error(agent, ["--eval-only", "--eval-episodes", "3"], capsys)
+    assert normalise("error: --eval-only needs --resume <checkpoint.pt>") in (err or "")
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("argv,message", ROWS, ids=IDS)
 def test_script_refuses_bad_input(agent, argv, message, tmp_path, capsys):

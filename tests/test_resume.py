@@ -137,7 +137,7 @@ def test_a_checkpoint_holding_other_objects_is_refused_unread(agent, tmp_path):
 
     path = str(tmp_path / "checkpoint.pt")
     torch.save({"args": {"algo": agent[: -len("_hier.py")]}, "global_step": 1, "payload": Payload()}, path)
-    proc, _ = run_script(agent, ["--resume", path], tmp_path, timeout=120)
+    proc, _ = run_script(agent, ["--resume", path], tmp_path)
     assert proc.returncode == 1, proc.stderr[-2000:]
     assert f"error: --resume {path!r} holds objects other than tensors and plain data (posix.system)" in proc.stderr
     assert "Traceback" not in proc.stderr

@@ -29,8 +29,8 @@ def trained(agent, tmp_path):
 def test_eval_only_prints_the_success_rate_and_writes_nothing(agent, trained, tmp_path):
     ckpt = os.path.join(trained, "checkpoint.pt")
     step = torch.load(ckpt, weights_only=True)["global_step"]
-    before = snapshot(trained)
     with hold_lock(trained):  # as a run still training in that folder holds it
+        before = snapshot(trained)
         proc, other = run_script(agent, ["--resume", ckpt, "--eval-only", "--eval-episodes", "3"], tmp_path,
                                  run_name="other")
     assert proc.returncode == 0, proc.stderr[-3000:]

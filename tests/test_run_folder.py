@@ -60,10 +60,11 @@ def test_second_start_is_refused_while_the_first_runs_then_the_finished_folder_i
     assert read_eval(run_dir) == rows
 
 
-SAME_SECOND = """import runpy, sys, time
+SAME_SECOND = """import os, runpy, sys, time
 real_time, t0 = time.time, time.time()
 time.time = lambda: 1_700_000_000.0 + (real_time() - t0) / 1000  # every process started with it: the same second
 sys.argv = sys.argv[1:]
+sys.path[0] = os.path.dirname(sys.argv[0])  # as `python script`: its own folder first
 runpy.run_path(sys.argv[0], run_name="__main__")
 """
 

@@ -41,6 +41,7 @@ def test_second_start_is_refused_while_the_first_runs_then_the_finished_folder_i
     first = start_script("sac_hier.py", args, tmp_path)
     lock = tmp_path / "run" / "run.lock"
     wait_until(lambda: lock.exists() and lock.read_text() == str(first.pid), first)
+    wait_until(lambda: any(f.startswith("events.out") for f in os.listdir(tmp_path / "run")), first)  # all set up
     before = snapshot(tmp_path / "run")
     second, run_dir = run_script("sac_hier.py", args, tmp_path)
     assert second.returncode == 1 and f"is in use by pid {first.pid}" in second.stderr, second.stderr[-2000:]

@@ -14,7 +14,7 @@ pytest.importorskip("rliable", reason="benchmark deps not installed: pip install
 pytest.importorskip("matplotlib", reason="benchmark deps not installed: pip install -r benchmarks/requirements.txt")
 
 report = load_benchmark("report")
-RUNS = os.path.join("benchmarks", "results", "runs")
+RUNS = os.path.join("benchmarks", "results", "table3")  # the Table 3 grid (docs/reproducing.md)
 START, END = report.START_MARKER, report.END_MARKER
 # the --side-by-side sources of the report command in docs/fidelity.md ("Side by side with the authors' code")
 SIDE_BY_SIDE = ["authors' code=benchmarks/results/authors", "ours=benchmarks/results/ab-authors-actor",
@@ -41,6 +41,14 @@ def test_committed_runs_have_eval_and_args():
         assert len(lines) >= 2, f"{d}: eval.csv has no evaluations"
 
 
+def test_committed_grid_runs_name_their_commit_and_no_machine_path():
+    for path in glob.glob(os.path.join(ROOT, RUNS, "*", "config.json")):
+        config = json.load(open(path))
+        assert config["commits"] and all(len(c.split()[0]) == 40 for c in config["commits"]), path
+        assert not [a for a in config["command"] if os.path.isabs(a)], path
+        assert not os.path.isabs(json.load(open(os.path.join(os.path.dirname(path), "args.json")))["runs_dir"]), path
+
+
 def test_side_by_side_sources_are_the_ones_docs_quote():
     text = open(os.path.join(ROOT, "docs", "fidelity.md")).read()
     command = text[text.index("python benchmarks/report.py") :].split("```")[0]
@@ -59,8 +67,8 @@ def test_readme_results_block_is_the_report_of_committed_runs(tmp_path):
     cmd = [sys.executable, "benchmarks/report.py", RUNS, "--out", str(out), "--readme", str(readme), str(fidelity),
            "--no-plots", "--side-by-side", *SIDE_BY_SIDE]
     subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
-    rerun = ("rerun python benchmarks/report.py benchmarks/results/runs --out benchmarks/results/report "
-             "--readme README.md docs/fidelity.md --side-by-side ... (docs/fidelity.md, 'Side by side')")
+    rerun = ("rerun python benchmarks/report.py benchmarks/results/table3 --out benchmarks/results/report "
+             "--readme README.md docs/fidelity.md --side-by-side ... (docs/reproducing.md, the Table 3 grid)")
     assert results_block(readme) == results_block(os.path.join(ROOT, "README.md")), f"README block is stale: {rerun}"
     side = (report.SIDE_START, report.SIDE_END)
     assert results_block(fidelity, *side) == results_block(os.path.join(ROOT, "docs", "fidelity.md"), *side), (

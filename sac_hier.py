@@ -584,6 +584,7 @@ if __name__ == "__main__":
                    "last_success_rate": stats["last_eval"], "episodes": stats["ep_count"],
                    "wall_time_s": wall, "sps": (args.total_timesteps - start_step + 1) / wall}, f, indent=2)
     if args.save_model:
-        torch.save((actor.state_dict(), qf.state_dict()), os.path.join(run_dir, f"{args.exp_name}.cleanrl_model"))
+        model = (actor.state_dict(), qf.state_dict())
+        torch.save(model, os.path.join(run_dir, f"{args.exp_name}.cleanrl_model"))
     for f in (bar, eval_file, env, eval_env, writer):
         f.close()

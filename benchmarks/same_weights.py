@@ -1,18 +1,20 @@
 """Do two versions of the agent scripts train the same weights? The same short checkpointed run with each (and a
 crash-resume with the new one, SIGKILL after a checkpoint); the checkpoints' tensors and numbers, the saved models
 and eval.csv must be equal, bit for bit. For a change that must not alter training (e.g. while a grid runs the old
-code), with the old version checked out elsewhere (`git worktree add --detach /tmp/old <commit>`):
+code), with the old version checked out elsewhere (`git worktree add --detach ../old <commit>`):
 
-  python benchmarks/same_weights.py /tmp/old . [--scripts sac_hier.py td3_hier.py] [--work /tmp/same] [-- flags]
+  python benchmarks/same_weights.py ../old . [--scripts sac_hier.py td3_hier.py] [--work DIR] [-- flags]
 
 Checkpoints are compared by content, not bytes: numpy arrays and tensors by dtype, shape and bytes, the rest by ==.
 Entries only one version has (e.g. a new counter) are listed, not compared. Exit code 1 when anything differs.
 """
 import argparse
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 
 import numpy as np
 import torch
@@ -87,13 +89,13 @@ def main(argv=None):
     p.add_argument("old", help="the folder of the old scripts (and their buffers.py, curriculum.py)")
     p.add_argument("new", help="the folder of the new scripts")
     p.add_argument("--scripts", nargs="+", default=["sac_hier.py", "td3_hier.py", "ddpg_hier.py"])
-    p.add_argument("--work", default="/tmp/same_weights", help="where the runs go (emptied first)")
+    p.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "same_weights"), help="runs (emptied first)")
     args = p.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
     flags = FLAGS + extra
     bad = []
     for script in args.scripts:
         work = os.path.join(args.work, script[:-3])
-        subprocess.run(["rm", "-rf", work], check=True)
+        shutil.rmtree(work, ignore_errors=True)
         os.makedirs(work)
         runs = {name: start(d, script, work, name, flags) for name, d in (("old", args.old), ("new", args.new))}
         crash = start(args.new, script, work, "crash", flags)

@@ -10,46 +10,14 @@
     python benchmarks/run.py --list-presets
 
 A label is the paper's name of a configuration (``Baseline [HER]``, ``HiER+ [HER] [xi=fix 0.25]``, ...; the grammar
-is in benchmarks/labels.py). Labels are canonicalised: ``HiER+ [HER] [xi=fix 0.5]`` *is* ``HiER+ [HER]``, the same
-run folder in every preset that holds it. Presets: the paper's tables and figures (SAC unless named; 5e5 steps,
-evaluation every 1e4 steps with 100 episodes, seeds 1..10, each overridable by the flags), see ``--list-presets``.
-
-A run is ``<results>/<script stem>__<env id>__<config slug>__s<seed>/`` (``sac_hier__PandaSlide-v3__hierplus_her__s1``:
-the slug is the canonical label in lower case, ``+`` -> ``plus``). The name holds neither the budget nor ``--extra``:
-use one ``--results`` folder per budget (a warning says when a run folder was made with another command). A run gets
-``--env-id --seed --total-timesteps --eval-freq --eval-episodes <config flags> [--checkpoint-freq] --runs-dir
-<results> --run-name <name> --threads 1 <extra>``, and its folder a ``config.json`` (config, script, env_id, seed,
-commits: the git commit of each code that ran a part, command) before it starts. ``summary.json`` in the folder:
-finished, skipped; its ``run.lock`` held by a process (the run is running elsewhere: another runner, terminal or
-cluster job): skipped, also when found at launch; else ``checkpoint.pt``: resumed with ``--resume <run
-dir>/checkpoint.pt``; else started afresh (after removing what a start that died before its first checkpoint left).
-Runs go seed-major, so a cut grid holds whole seeds.
-
-Each run is a subprocess (``OMP_NUM_THREADS=1 MKL_NUM_THREADS=1``) writing ``<run dir>/stdout.log`` (appended on
-resume); a line per finished run; failed runs (non-zero exit or no summary.json) are listed at the end with their
-log tail, and the exit code is 1. Ctrl-C or SIGTERM: the running runs get SIGTERM (they checkpoint), are waited for
-(``--term-timeout``), exit code 130; the same command resumes. ``--print-commands`` prints one shell command per
-unfinished run, with absolute paths, and nothing else (and writes their config.json); ``--dry-run`` lists what
-would run, resume or be skipped and writes nothing. While the grid runs, a progress line gives runs finished /
-running / left / failed, env steps done (each run's last ``global_step=`` in its stdout.log), steps/s since the start
-and an ETA: redrawn in place on a terminal, else printed every ``--progress-every`` seconds.
-
-``--ray ADDRESS`` (``auto``, ``host:port``, or ``local``: a Ray instance in this process with ``--workers`` CPUs):
-every unfinished run is a Ray task needing one CPU that runs the same command on the node Ray picks, as many at once
-as the cluster has CPUs; the rules above hold unchanged (one dispatch loop, run_pool, over both backends). The
-results folder must be shared: each node checks for a probe file the driver wrote there, else ``error: --results
-<dir> is not visible on node <name>`` and nothing runs. A task reads its run's state when it starts, so one that
-Ray retries after its worker or node died (``--ray-retries``, default 3) resumes from the run's last checkpoint; the
-script dies with its worker; a non-zero exit is not retried. Ctrl-C / SIGTERM cancels the tasks, whose scripts get
-SIGTERM and checkpoint; exit code 130. ``ray`` is imported only with --ray.
-
-``--export DEST`` copies eval.csv, args.json, config.json and summary.json (never checkpoints, logs, events or locks)
-of every run of the plan whose folder exists into ``DEST/<run name>/``, atomically, with machine-free paths (the
-interpreter ``python``, the script relative to --script-dir, the results folder DEST as given); a line per run with
-its last evaluated step and whether it finished; it runs nothing.
+is in benchmarks/labels.py). A run is ``<results>/<script stem>__<env id>__<config slug>__s<seed>/``, a subprocess
+with one thread; the same command skips the finished runs and those running elsewhere, and resumes the checkpointed
+ones. Ctrl-C or SIGTERM: the running runs checkpoint, exit code 130. The rules in full (run folders, config.json,
+failures, --print-commands, --dry-run, the progress line, --export): docs/reproducing.md; --ray: docs/cluster.md.
 """
 
 import argparse
+import concurrent.futures
 import csv
 import datetime
 import fcntl
@@ -64,6 +32,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from dataclasses import dataclass
@@ -255,91 +224,81 @@ def _interrupt(signum, frame):
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# dispatch: one loop (run_pool) over two backends, a local subprocess pool and Ray tasks
+# dispatch: one function runs a run (execute) in a thread of this runner or in a Ray task; one loop (run_pool)
 
 
-class NotStarted(Exception):
-    """A run that did not start; `outcome` is ("elsewhere", pid) or ("error", why)."""
-
-    def __init__(self, outcome):
-        super().__init__(*outcome)
-        self.outcome = outcome
-
-
-def launch(run, state, env, preexec_fn=None):
-    """Start a run's script: the launch of both backends (the local pool runs it here, a Ray task on its node).
-    Returns (Popen, its stdout.log, open); raises NotStarted for a run running elsewhere or that cannot start."""
-    if pid := lock_holder(run.run_dir):
-        raise NotStarted(("elsewhere", pid))
+def execute(run, term_timeout, stopping=None, killing=None, probe=None, lock_wait=0.0, preexec_fn=None):
+    """One run, from its start to its end, where it executes: a thread of the local pool, or a Ray task on its
+    node. Its state is read from its folder now, so a Ray task retried after its worker or node died resumes from
+    the checkpoint the first try left (waiting up to lock_wait s for that try's script to let go of the lock).
+    Returns ("exit", rc), ("elsewhere", pid), ("error", why) or ("unseen", node). When the event `stopping` is set,
+    or on ray.cancel (KeyboardInterrupt here), the script gets SIGTERM, then SIGKILL after term_timeout s (or
+    when the event `killing` is set)."""
+    if probe is not None and not probe_visible(probe):
+        return ("unseen", socket.gethostname())
+    deadline = time.time() + lock_wait
+    while (state := run.state()) == "elsewhere" and time.time() < deadline:
+        time.sleep(0.5)  # a retry: the script of the try that died may still be going down
+    if state == "done":
+        return ("exit", 0)
+    if state == "elsewhere":
+        return ("elsewhere", lock_holder(run.run_dir) or "?")
     if state == "fresh":
         run.clear_partial()
     write_config(run)
-    log = open(os.path.join(run.run_dir, "stdout.log"), "a" if state == "resume" else "w")
-    if state == "resume":
-        log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} resumed from {run.checkpoint} ===\n")
-        log.flush()
-    io = {"stdout": log, "stderr": subprocess.STDOUT, "stdin": subprocess.DEVNULL}
-    try:  # own session: a terminal Ctrl-C reaches the runner only, which then sends SIGTERM
-        proc = subprocess.Popen(run.argv(state), env=env, start_new_session=True, preexec_fn=preexec_fn, **io)
-    except OSError as e:
-        log.write(f"cannot start: {e}\n")
-        log.close()
-        raise NotStarted(("error", f"cannot start: {e}")) from e
-    return proc, log
-
-
-def terminate(procs, term_timeout, poll=0.05):
-    """SIGTERM the processes (the scripts checkpoint and exit), wait up to term_timeout s, then SIGKILL the rest."""
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    deadline = time.time() + term_timeout
-    try:
-        while any(p.poll() is None for p in procs) and time.time() < deadline:
-            time.sleep(poll)
-    except KeyboardInterrupt:  # a second Ctrl-C: do not wait
-        pass
-    for p in procs:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+    with open(os.path.join(run.run_dir, "stdout.log"), "a" if state == "resume" else "w") as log:
+        if state == "resume":
+            log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} resumed from {run.checkpoint} ===\n")
+            log.flush()
+        io = {"stdout": log, "stderr": subprocess.STDOUT, "stdin": subprocess.DEVNULL, "preexec_fn": preexec_fn}
+        try:  # own session: a terminal Ctrl-C reaches the runner only, which then stops the runs
+            proc = subprocess.Popen(run.argv(state), env=child_env(), start_new_session=True, **io)
+        except OSError as e:
+            log.write(f"cannot start: {e}\n")
+            return ("error", f"cannot start: {e}")
+        try:
+            while proc.poll() is None and not (stopping and stopping.is_set()):
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)  # the scripts checkpoint and exit
+        deadline = time.time() + term_timeout
+        while proc.poll() is None and time.time() < deadline and not (killing and killing.is_set()):
+            time.sleep(0.05)
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return ("exit", proc.returncode)
 
 
 class LocalBackend:
-    """Each run a subprocess of this runner, `workers` at a time."""
+    """Each run in a thread of this runner, whose script is a subprocess, `workers` at a time."""
 
-    def __init__(self, workers, poll=0.05):
-        self.workers, self.poll, self.env = workers, poll, child_env()
+    def __init__(self, workers, term_timeout=120.0):
+        self.workers = workers
+        self.term_timeout = term_timeout
+        self.stopping = threading.Event()  # set: the scripts get SIGTERM
+        self.killing = threading.Event()  # set: and SIGKILL
+        self.pool = concurrent.futures.ThreadPoolExecutor(workers)
 
     def capacity(self):
         return self.workers
 
-    def submit(self, run, state):
-        """A handle: [Popen, log] of the started run, or [None, outcome] of one that did not start."""
+    def submit(self, run):
+        return self.pool.submit(execute, run, self.term_timeout, self.stopping, self.killing)
+
+    def stop(self):
+        """The running scripts get SIGTERM and term_timeout s to checkpoint, then SIGKILL."""
+        self.stopping.set()
         try:
-            return list(launch(run, state, self.env))
-        except NotStarted as e:
-            return [None, e.outcome]
-
-    def finished(self, handles):
-        """[(handle, outcome)] of the handles whose run ended; outcome ("exit", rc), ("elsewhere", pid), ..."""
-        ended = []
-        for h in handles:
-            if h[0] is None:
-                ended.append((h, h[1]))
-            elif (rc := h[0].poll()) is not None:
-                h[1].close()
-                ended.append((h, ("exit", rc)))
-        return ended
-
-    def stop(self, handles, term_timeout):
-        terminate([h[0] for h in handles if h[0] is not None], term_timeout, self.poll)
-        for h in handles:
-            if h[0] is not None:
-                h[1].close()
+            self.pool.shutdown()
+        except KeyboardInterrupt:  # a second Ctrl-C: do not wait
+            self.killing.set()
+            self.pool.shutdown()
 
     def close(self):
-        pass
+        self.pool.shutdown()
 
 
 def die_with_parent():
@@ -348,10 +307,6 @@ def die_with_parent():
         import ctypes
 
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
-
-
-def node_name():
-    return socket.gethostname()
 
 
 def probe_visible(probe):
@@ -365,32 +320,7 @@ def probe_visible(probe):
 
 
 def probe_task(probe):
-    return probe_visible(probe), node_name()
-
-
-def ray_task(run, probe, term_timeout, lock_wait=30.0):
-    """One run as a Ray task, on the node Ray picked: the run's state is read from the (shared) folder when the task
-    starts, so a task that Ray retries after its worker or node died resumes from the checkpoint the first try left.
-    The script dies with the worker (die_with_parent); ray.cancel (KeyboardInterrupt here) SIGTERMs it."""
-    if not probe_visible(probe):
-        return ("unseen", node_name())
-    deadline = time.time() + lock_wait
-    while (state := run.state()) == "elsewhere" and time.time() < deadline:
-        time.sleep(0.5)  # a retry: the script of the try that died may still be going down
-    if state == "done":
-        return ("exit", 0)
-    try:
-        proc, log = launch(run, state, child_env(), preexec_fn=die_with_parent)
-    except NotStarted as e:
-        return e.outcome
-    try:
-        while proc.poll() is None:
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        terminate([proc], term_timeout)
-    finally:
-        log.close()
-    return ("exit", proc.returncode)
+    return probe_visible(probe), socket.gethostname()
 
 
 class Unseen(Exception):
@@ -405,19 +335,22 @@ class RayBackend:
         import ray
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-        self.ray, self.affinity, self.term_timeout = ray, NodeAffinitySchedulingStrategy, term_timeout
+        self.ray = ray
+        self.affinity = NodeAffinitySchedulingStrategy
+        self.term_timeout = term_timeout
         for module in {sys.modules[__name__], sys.modules[Config.__module__]}:
             if module.__name__ != "__main__":  # Ray ships __main__'s functions by value, modules by name
                 ray.cloudpickle.register_pickle_by_value(module)
         local = {"num_cpus": workers} if address == "local" else {}
         ray.init(address=address, logging_level=logging.WARNING, **local)
-        self.results = os.path.abspath(results)
-        os.makedirs(self.results, exist_ok=True)
+        results = os.path.abspath(results)
+        os.makedirs(results, exist_ok=True)
         token = uuid.uuid4().hex
-        self.probe = (os.path.join(self.results, f".ray-probe-{token}"), token)
+        self.probe = (os.path.join(results, f".ray-probe-{token}"), token)
         with open(self.probe[0], "w") as f:
             f.write(token)
-        self.task = ray.remote(ray_task).options(num_cpus=1, max_retries=retries, retry_exceptions=False)
+        self.task = ray.remote(execute).options(num_cpus=1, max_retries=retries, retry_exceptions=False)
+        self.refs = []
         self.cpus, self.cpus_at = 1, 0.0
 
     def check_nodes(self):
@@ -435,31 +368,20 @@ class RayBackend:
             self.cpus, self.cpus_at = max(1, int(self.ray.cluster_resources().get("CPU", 0))), time.time()
         return self.cpus
 
-    def submit(self, run, state):
-        return self.task.remote(run, self.probe, self.term_timeout)
+    def submit(self, run):
+        self.refs.append(self.task.remote(run, self.term_timeout, probe=self.probe, lock_wait=30.0,
+                                         preexec_fn=die_with_parent))
+        return self.refs[-1].future()
 
-    def finished(self, handles):
-        if not handles:
-            return []
-        ready, _ = self.ray.wait(list(handles), num_returns=len(handles), timeout=0)
-        originals = {ref: ref for ref in handles}  # the caller knows its handles by identity
-        ended = []
-        for ref in ready:
-            try:
-                ended.append((originals[ref], self.ray.get(ref)))
-            except self.ray.exceptions.RayError as e:  # retries used up, or cancelled
-                ended.append((originals[ref], ("error", f"Ray: {type(e).__name__}: {str(e).strip().splitlines()[-1]}")))
-        return ended
-
-    def stop(self, handles, term_timeout):
+    def stop(self):
         """Cancel the tasks: each SIGTERMs its script and waits for its checkpoint; force what is left after that."""
-        for ref in handles:
+        for ref in self.refs:
             self.ray.cancel(ref)
         try:
-            self.ray.wait(list(handles), num_returns=len(handles), timeout=term_timeout + 10)
+            self.ray.wait(self.refs, num_returns=len(self.refs), timeout=self.term_timeout + 10)
         except KeyboardInterrupt:
             pass
-        for ref in handles:
+        for ref in self.refs:
             self.ray.cancel(ref, force=True)
 
     def close(self):
@@ -531,62 +453,65 @@ class Progress:
         print(text, file=self.out, flush=True)
 
 
-def run_pool(jobs, backend, term_timeout=120.0, poll=0.05, out=None, progress_every=60.0):
-    """Run [(Run, state)] on the backend (a LocalBackend, a RayBackend, or a number: that many local workers);
-    returns (failed [(Run, why)], elsewhere [Run], interrupted). A run that another process started since the plan
-    was made is skipped as running elsewhere. Raises Unseen (after stopping the runs) for a node that does not see
-    the results folder."""
+def run_pool(runs, backend, term_timeout=120.0, poll=0.05, out=None, progress_every=60.0):
+    """Run the runs on the backend (a LocalBackend, a RayBackend, or a number: that many local workers); returns
+    (failed [(Run, why)], elsewhere [Run], interrupted). A run that another process started since the plan was made
+    is skipped as running elsewhere. Raises Unseen (after stopping the runs) for a node that does not see the
+    results folder."""
     out = out or sys.stdout
-    backend = LocalBackend(backend, poll) if isinstance(backend, int) else backend
-    pending, running, failed, elsewhere, n, k = list(jobs), {}, [], [], len(jobs), 0
-    progress = Progress([run for run, _ in jobs], out, progress_every)
+    backend = LocalBackend(backend, term_timeout) if isinstance(backend, int) else backend
+    pending = list(runs)
+    running = {}  # future: (Run, start time)
+    failed = []
+    elsewhere = []
+    k = 0
+    progress = Progress(runs, out, progress_every)
     old_term = signal.signal(signal.SIGTERM, _interrupt)
     # explicitly: a runner started in the background (nohup, CI) inherits SIGINT as ignored
     old_int = signal.signal(signal.SIGINT, _interrupt)
     try:
         while pending or running:
             while pending and len(running) < backend.capacity():
-                run, state = pending.pop(0)
-                handle = backend.submit(run, state)
-                running[id(handle)] = (handle, run, time.time())
+                run = pending.pop(0)
+                running[backend.submit(run)] = (run, time.time())
             time.sleep(poll)
-            for handle, outcome in backend.finished([h for h, _, _ in running.values()]):
-                _, run, t0 = running.pop(id(handle))
-                kind, value = outcome
+            for future in [f for f in running if f.done()]:
+                run, t0 = running.pop(future)
+                try:
+                    kind, value = future.result()
+                except Exception as e:  # Ray: retries used up, or cancelled
+                    kind, value = "error", f"{type(e).__name__}: {''.join(str(e).strip().splitlines()[-1:])}"
                 if kind == "unseen":
                     raise Unseen(value)
                 k += 1
+                summary = os.path.join(run.run_dir, "summary.json")
                 if kind == "elsewhere":
                     elsewhere.append(run)
-                    progress.say(f"[{k}/{n}] skip   {run.name} (running elsewhere: pid {value})")
-                    continue
-                summary = os.path.join(run.run_dir, "summary.json")
-                if kind == "exit" and value == 0 and os.path.exists(summary):
+                    progress.say(f"[{k}/{len(runs)}] skip   {run.name} (running elsewhere: pid {value})")
+                elif kind == "exit" and value == 0 and os.path.exists(summary):
                     try:
                         with open(summary) as f:
                             best = json.load(f).get("best_success_rate")
                     except (OSError, ValueError):
                         best = None
                     extra = f", best success {best:.2f}" if isinstance(best, (int, float)) else ""
-                    progress.say(f"[{k}/{n}] done   {run.name} ({time.time() - t0:.0f} s{extra})")
-                    continue
-                why = value  # ("error", why)
-                if kind == "exit":
+                    progress.say(f"[{k}/{len(runs)}] done   {run.name} ({time.time() - t0:.0f} s{extra})")
+                else:
                     why = f"exit code {value}" if value != 0 else "exit code 0 but no summary.json"
-                failed.append((run, why))
-                progress.say(f"[{k}/{n}] FAILED {run.name} ({why})")
+                    why = value if kind == "error" else why
+                    failed.append((run, why))
+                    progress.say(f"[{k}/{len(runs)}] FAILED {run.name} ({why})")
             progress.tick(k - len(failed) - len(elsewhere), len(running), len(pending), len(failed))
         progress.say(progress.line(k - len(failed) - len(elsewhere), 0, 0, len(failed)))
         return failed, elsewhere, False
-    except (KeyboardInterrupt, Unseen) as e:
-        handles = [h for h, _, _ in running.values()]
-        if isinstance(e, Unseen):
-            backend.stop(handles, term_timeout)
-            raise
-        what = f"sending SIGTERM to {len(handles)} running run(s), waiting up to {term_timeout:.0f} s"
+    except Unseen:
+        backend.stop()
+        raise
+    except KeyboardInterrupt:
+        what = f"sending SIGTERM to {len(running)} running run(s), waiting up to {term_timeout:.0f} s"
         progress.say("")
         print(f"interrupted: {what} for them to checkpoint", file=sys.stderr, flush=True)
-        backend.stop(handles, term_timeout)
+        backend.stop()
         print("rerun the same command to resume", file=sys.stderr, flush=True)
         return failed, elsewhere, True
     finally:
@@ -773,7 +698,7 @@ def main(argv=None):
     if missing:
         parser.error("missing script(s): " + ", ".join(missing))
     results = os.path.abspath(args.results)
-    backend = LocalBackend(args.workers) if args.ray is None else ray_backend(args)
+    backend = LocalBackend(args.workers, args.term_timeout) if args.ray is None else ray_backend(args)
     where = f"Ray at {args.ray}, {backend.capacity()} CPU(s)" if args.ray else f"{args.workers} worker(s)"
     print(f"{len(jobs)} runs in {results}: {plan}; {where}", flush=True)
     todo = [(run, state) for run, state in jobs if state in ("resume", "fresh")]
@@ -781,7 +706,8 @@ def main(argv=None):
     try:
         if args.ray is not None and todo:
             backend.check_nodes()
-        failed, elsewhere, interrupted = run_pool(todo, backend, args.term_timeout, progress_every=args.progress_every)
+        failed, elsewhere, interrupted = run_pool([run for run, _ in todo], backend, args.term_timeout,
+                                                  progress_every=args.progress_every)
     except Unseen as e:
         print(f"error: --results {results} is not visible on node {e}", file=sys.stderr)
         return 1

@@ -548,7 +548,7 @@ def test_progress_line_counts_runs_and_env_steps(tmp_path):
             "HiER", "ISE", "--seeds", "1", "--total-timesteps", "100", "--results", str(tmp_path / "res")]
     runs = run.grid_from_args(run.parse_args(argv)[1])
     out = io.StringIO()
-    failed, elsewhere, interrupted = run.run_pool([(r, "fresh") for r in runs], 2, out=out, progress_every=0.3)
+    failed, elsewhere, interrupted = run.run_pool(runs, 2, out=out, progress_every=0.3)
     assert (failed, elsewhere, interrupted) == ([], [], False)
     lines = [line for line in out.getvalue().splitlines() if line.startswith("progress: ")]
     # while the first two run: 50 steps each printed, the third not started

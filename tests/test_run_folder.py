@@ -131,7 +131,7 @@ def test_run_py_skips_a_run_running_elsewhere(tmp_path, capsys):
         assert "0 to run, 0 to resume, 0 finished (skipped), 1 running elsewhere (skipped)" in out
         assert "0 finished, 0 failed, 0 skipped, 1 running elsewhere" in out
         # found at launch: the plan said fresh, another process took the run since
-        failed, elsewhere, interrupted = run.run_pool([(one, "fresh")], 1)
+        failed, elsewhere, interrupted = run.run_pool([one], 1)
         assert (failed, elsewhere, interrupted) == ([], [one], False)
         assert "running elsewhere: pid" in capsys.readouterr().out
     assert sorted(os.listdir(one.run_dir)) == ["run.lock"]  # no config.json, no stdout.log, nothing ran

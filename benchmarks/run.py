@@ -17,6 +17,7 @@ failures, --print-commands, --dry-run, the progress line, --export): docs/reprod
 """
 
 import argparse
+import collections
 import concurrent.futures
 import csv
 import datetime
@@ -113,6 +114,12 @@ class Run:
             for f in glob.glob(os.path.join(glob.escape(self.run_dir), path)):
                 os.remove(f)
 
+    def prepare(self, state):
+        """Before a launch: a fresh run's folder cleared (clear_partial), config.json written."""
+        if state == "fresh":
+            self.clear_partial()
+        write_config(self)
+
     def argv(self, state):
         return list(self.command) + (["--resume", self.checkpoint] if state == "resume" else [])
 
@@ -175,16 +182,21 @@ def script_commit(script):
     return head.stdout.strip() + ("" if clean.returncode == 0 else " (modified)")
 
 
+def read_json(path):
+    """The JSON object in the file, or {} when it is missing or unreadable."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return {}
+
+
 def write_config(run):
     """config.json: what the report needs to name the run, and the commits of its script, one per code that ran a
     part of it (written before every launch: a run resumed by other code lists both)."""
     os.makedirs(run.run_dir, exist_ok=True)
     path = os.path.join(run.run_dir, "config.json")
-    try:
-        with open(path) as f:
-            commits = json.load(f).get("commits", [])
-    except (OSError, ValueError):
-        commits = []
+    commits = read_json(path).get("commits", [])
     commit = script_commit(run.script)
     if commits[-1:] != [commit]:
         commits.append(commit)
@@ -197,12 +209,8 @@ def write_config(run):
 
 def warn_if_changed(run):
     """Warn when the run folder holds a run made with another command (budget, --extra) than this one."""
-    try:
-        with open(os.path.join(run.run_dir, "config.json")) as f:
-            old = json.load(f).get("command", [])
-    except (OSError, ValueError):
-        return
-    if list(old[2:]) != list(run.command[2:]):
+    old = read_json(os.path.join(run.run_dir, "config.json")).get("command")
+    if old is not None and old[2:] != list(run.command[2:]):
         why = "its state is used as it is: use another --results folder for another budget"
         print(f"warning: {run.name} was set up with another command (see its config.json); {why}", file=sys.stderr)
 
@@ -243,9 +251,7 @@ def execute(run, term_timeout, stopping=None, killing=None, probe=None, lock_wai
         return ("exit", 0)
     if state == "elsewhere":
         return ("elsewhere", lock_holder(run.run_dir) or "?")
-    if state == "fresh":
-        run.clear_partial()
-    write_config(run)
+    run.prepare(state)
     with open(os.path.join(run.run_dir, "stdout.log"), "a" if state == "resume" else "w") as log:
         if state == "resume":
             log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} resumed from {run.checkpoint} ===\n")
@@ -418,17 +424,16 @@ class Progress:
     since the start, ETA. On a terminal it is redrawn in place every second, else printed every `every` seconds."""
 
     def __init__(self, runs, out, every=60.0):
-        self.runs, self.out, self.t0 = runs, out, time.time()
+        self.runs = runs
+        self.out = out
         self.tty = out.isatty() if hasattr(out, "isatty") else False
-        self.every, self.last, self.shown = 1.0 if self.tty else every, self.t0, False
+        self.every = 1.0 if self.tty else every
+        self.t0 = self.last = time.time()
         self.total = sum(total_steps(r) for r in runs)
-        self.start = self.steps()
-
-    def steps(self):
-        return sum(steps_done(r) for r in self.runs)
+        self.start = sum(steps_done(r) for r in runs)
 
     def line(self, finished, running, left, failed):
-        done, dt = self.steps(), time.time() - self.t0
+        done, dt = sum(steps_done(r) for r in self.runs), time.time() - self.t0
         rate = (done - self.start) / dt if dt > 0 else 0.0
         eta = str(datetime.timedelta(seconds=round((self.total - done) / rate))) if rate > 0 else "?"
         share = 100 * done / self.total if self.total else 100.0
@@ -436,21 +441,14 @@ class Progress:
                 f"{done} of {self.total} env steps ({share:.0f} %), {rate:.0f} steps/s, ETA {eta}")
 
     def tick(self, *counts):
-        if time.time() - self.last < self.every:
-            return
-        self.last = time.time()
-        if self.tty:
-            print("\r\033[K" + self.line(*counts), end="", file=self.out, flush=True)
-            self.shown = True
-        else:
-            print(self.line(*counts), file=self.out, flush=True)
+        """The progress line, at most every `every` s: redrawn in place on a terminal."""
+        if time.time() - self.last >= self.every:
+            self.last = time.time()
+            self.say(self.line(*counts), end="" if self.tty else "\n")
 
-    def say(self, text):
-        """A per-run line (over the redrawn line on a terminal)."""
-        if self.shown:
-            print("\r\033[K", end="", file=self.out)
-            self.shown = False
-        print(text, file=self.out, flush=True)
+    def say(self, text, end="\n"):
+        """A line (over the redrawn progress line on a terminal)."""
+        print("\r\033[K" * self.tty + text, end=end, file=self.out, flush=True)
 
 
 def run_pool(runs, backend, term_timeout=120.0, poll=0.05, out=None, progress_every=60.0):
@@ -489,11 +487,7 @@ def run_pool(runs, backend, term_timeout=120.0, poll=0.05, out=None, progress_ev
                     elsewhere.append(run)
                     progress.say(f"[{k}/{len(runs)}] skip   {run.name} (running elsewhere: pid {value})")
                 elif kind == "exit" and value == 0 and os.path.exists(summary):
-                    try:
-                        with open(summary) as f:
-                            best = json.load(f).get("best_success_rate")
-                    except (OSError, ValueError):
-                        best = None
+                    best = read_json(summary).get("best_success_rate")
                     extra = f", best success {best:.2f}" if isinstance(best, (int, float)) else ""
                     progress.say(f"[{k}/{len(runs)}] done   {run.name} ({time.time() - t0:.0f} s{extra})")
                 else:
@@ -625,39 +619,30 @@ def export(runs, results, script_dir, dest, out=None):
     "python", the script is relative to script_dir and the results folder is dest (as given); so is args.json's
     runs_dir. One line per run exported."""
     out = out or sys.stdout
-    results, script_dir = os.path.abspath(results), os.path.abspath(script_dir)
-    n = 0
-    for run in runs:
-        if not os.path.isdir(run.run_dir):
-            continue
-        target = os.path.join(dest, run.name)
-        os.makedirs(target, exist_ok=True)
-        for name in EXPORTED:
-            src = os.path.join(run.run_dir, name)
-            if not os.path.exists(src):
-                continue
-            tmp = os.path.join(target, name + ".tmp")
-            if name.endswith(".json"):
-                with open(src) as f:
+    results = os.path.abspath(results)
+    exported = [run for run in runs if os.path.isdir(run.run_dir)]
+    for run in exported:
+        os.makedirs(os.path.join(dest, run.name), exist_ok=True)
+        for name in [n for n in EXPORTED if os.path.exists(os.path.join(run.run_dir, n))]:
+            tmp = os.path.join(dest, run.name, name + ".tmp")
+            if name == "eval.csv":
+                shutil.copyfile(os.path.join(run.run_dir, name), tmp)
+            else:
+                with open(os.path.join(run.run_dir, name)) as f:
                     data = json.load(f)
                 if name == "config.json" and data.get("command"):
-                    data["command"][:2] = ["python", os.path.relpath(data["command"][1], script_dir)]
-                data = machine_free(data, results, dest)
+                    data["command"][:2] = ["python", os.path.relpath(data["command"][1], os.path.abspath(script_dir))]
                 with open(tmp, "w") as f:
-                    json.dump(data, f, indent=2, allow_nan=False)
-            else:
-                shutil.copyfile(src, tmp)
-            os.replace(tmp, os.path.join(target, name))
+                    json.dump(machine_free(data, results, dest), f, indent=2, allow_nan=False)
+            os.replace(tmp, os.path.join(dest, run.name, name))
         try:
             with open(os.path.join(run.run_dir, "eval.csv")) as f:
                 step = list(csv.reader(f))[-1][0]
         except (OSError, IndexError):
             step = "none"
-        finished = os.path.exists(os.path.join(run.run_dir, "summary.json"))
-        n += 1
-        print(f"exported {run.name}: last evaluation at global_step {step}, "
-              f"{'finished' if finished else 'under way'}", file=out)
-    print(f"{n} of {len(runs)} runs exported to {dest}", file=out)
+        state = "finished" if os.path.exists(os.path.join(run.run_dir, "summary.json")) else "under way"
+        print(f"exported {run.name}: last evaluation at global_step {step}, {state}", file=out)
+    print(f"{len(exported)} of {len(runs)} runs exported to {dest}", file=out)
 
 
 def main(argv=None):
@@ -672,27 +657,25 @@ def main(argv=None):
     if args.export:
         export(runs, args.results, args.script_dir, args.export)
         return 0
-    jobs = [(run, run.state()) for run in runs]
-    for run, _ in jobs:
+    states = {run: run.state() for run in runs}
+    for run in runs:
         warn_if_changed(run)
+    todo = [run for run in runs if states[run] in ("resume", "fresh")]
     if args.print_commands:
-        for run, state in jobs:
-            if state in ("resume", "fresh"):
-                if not args.dry_run and state == "fresh":
-                    run.clear_partial()
-                if not args.dry_run:
-                    write_config(run)
-                print(shlex.join(["env", "OMP_NUM_THREADS=1", "MKL_NUM_THREADS=1", *run.argv(state)]))
+        for run in todo:
+            if not args.dry_run:
+                run.prepare(states[run])
+            print(shlex.join(["env", "OMP_NUM_THREADS=1", "MKL_NUM_THREADS=1", *run.argv(states[run])]))
         return 0
-    counts = {s: sum(st == s for _, st in jobs) for s in ("done", "elsewhere", "resume", "fresh")}
+    counts = collections.Counter(states.values())
     plan = (f"{counts['fresh']} to run, {counts['resume']} to resume, {counts['done']} finished (skipped), "
             f"{counts['elsewhere']} running elsewhere (skipped)")
     if args.dry_run:
-        for run, state in jobs:
+        for run, state in states.items():
             what = {"done": "skip   ", "elsewhere": "skip   ", "resume": "resume ", "fresh": "run    "}[state]
             note = {"resume": f"  (from {run.checkpoint})", "elsewhere": "  (running elsewhere)"}.get(state, "")
             print(what + run.name + note)
-        print(f"{len(jobs)} runs: {plan}")
+        print(f"{len(runs)} runs: {plan}")
         return 0
     missing = sorted({run.script for run in runs if not os.path.exists(run.script)})
     if missing:
@@ -700,14 +683,12 @@ def main(argv=None):
     results = os.path.abspath(args.results)
     backend = LocalBackend(args.workers, args.term_timeout) if args.ray is None else ray_backend(args)
     where = f"Ray at {args.ray}, {backend.capacity()} CPU(s)" if args.ray else f"{args.workers} worker(s)"
-    print(f"{len(jobs)} runs in {results}: {plan}; {where}", flush=True)
-    todo = [(run, state) for run, state in jobs if state in ("resume", "fresh")]
+    print(f"{len(runs)} runs in {results}: {plan}; {where}", flush=True)
     t0 = time.time()
     try:
         if args.ray is not None and todo:
             backend.check_nodes()
-        failed, elsewhere, interrupted = run_pool([run for run, _ in todo], backend, args.term_timeout,
-                                                  progress_every=args.progress_every)
+        failed, elsewhere, interrupted = run_pool(todo, backend, args.term_timeout, progress_every=args.progress_every)
     except Unseen as e:
         print(f"error: --results {results} is not visible on node {e}", file=sys.stderr)
         return 1

@@ -248,32 +248,20 @@ def paper_comparison(table, env, metric, budget=None):
     elif pairs.empty:
         sentence = f"On {env} fewer than two of our configs (of one agent) have a paper number: no ordering to check."
     else:
-        sentence = (
-            f"On {env}{at}, our IQM order of the {len(pairs)} pair(s) of configs we share with the paper:"
-            f" {n.get('agrees', 0)} agree, {n.get('disagrees', 0)} disagree, {n.get('paper tie', 0)} tied in the"
-            f" paper; {n_tie} within our 95% CIs and {n_one} more on one run of a config (not resolved by our seeds): "
-            + "; ".join(_pair_text(p) for p in pairs.itertuples())
-            + "."
-        )
+        sentence = (f"On {env}{at}, our IQM order of the {len(pairs)} pair(s) of configs we share with the paper:"
+                    f" {n.get('agrees', 0)} agree, {n.get('disagrees', 0)} disagree, {n.get('paper tie', 0)} tied in"
+                    f" the paper; {n_tie} within our 95% CIs and {n_one} more on one run of a config (not resolved by"
+                    f" our seeds): {'; '.join(_pair_text(p) for p in pairs.itertuples())}.")
     b, s = rows.budget.tolist(), rows.n_runs.tolist()
-    caveat = (
-        f"Caveat: our budget is {_span(b, '{:,}'.format)} steps ({_span(b, lambda x: f'{x / PAPER_STEPS:.1%}')} of"
-        f" the paper's {PAPER_STEPS:,}) and our seeds are {_span(s)} per config (the paper's: {PAPER_SEEDS}); the"
-        " paper's numbers are at its full budget, so orderings seen with less need not hold there."
-    )
+    caveat = (f"Caveat: our budget is {_span(b, '{:,}'.format)} steps ({_span(b, lambda x: f'{x / PAPER_STEPS:.1%}')}"
+              f" of the paper's {PAPER_STEPS:,}) and our seeds are {_span(s)} per config (the paper's: {PAPER_SEEDS});"
+              " the paper's numbers are at its full budget, so orderings seen with less need not hold there.")
     if min(b) == max(b) == PAPER_STEPS and min(s) >= PAPER_SEEDS:
         caveat = f"Caveat: our budget ({PAPER_STEPS:,} steps) and seeds ({_span(s)}) match the paper's."
     if metric != "best":
         caveat += f" Our score here is the {metric} evaluation success rate, the paper's the best."
     paper_env = None if paper.empty else paper.paper_task.iloc[0]
-    return {
-        "budget": budget,
-        "paper_env": paper_env,
-        "rows": rows,
-        "pairs": pairs,
-        "sentence": sentence,
-        "caveat": caveat,
-    }
+    return dict(budget=budget, paper_env=paper_env, rows=rows, pairs=pairs, sentence=sentence, caveat=caveat)
 
 
 # ----------------------------------------------------------------------------- the summary
@@ -283,11 +271,8 @@ def _unfinished(runs):
     """Notes on the runs of one env without summary.json or with fewer evaluations than the longest of their config."""
     notes = []
     for r, n in zip(runs.itertuples(), runs.groupby("config").n_evals.transform("max")):
-        why = [
-            w
-            for w, bad in (("no summary.json", not r.finished), (f"{r.n_evals}/{n} evaluations", r.n_evals < n))
-            if bad
-        ]
+        why = [w for w, bad in (("no summary.json", not r.finished), (f"{r.n_evals}/{n} evaluations", r.n_evals < n))
+               if bad]
         if why:
             notes.append(f"{r.env_id} / {r.config} seed {r.seed}: unfinished ({', '.join(why)}) - `{r.run}`")
     return notes
@@ -323,9 +308,8 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         scores[c], n = score_matrix(cr, metric, cenvs)
         aggregate[c] = {"envs": cenvs, "n_envs": len(cenvs), "runs_per_env": n, "last_success": cr["last"].mean()}
         if (cr.groupby("env_id").size() != n).any():
-            notes.append(
-                f"aggregate / {c}: unequal run counts across envs, the first {n} runs (by seed) of each are used"
-            )
+            notes.append(f"aggregate / {c}: unequal run counts across envs, the first {n} runs (by seed) of each are"
+                         " used")
     for c, est in intervals(scores, aggregate_metrics, reps, seed).items():
         aggregate[c].update(estimates(est))
     aggregate = pd.DataFrame(aggregate).T
@@ -347,18 +331,10 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
     with seeded_global_rng(seed):
         prof, ci = library.create_performance_profile(scores, tau, reps=reps)
     profile = {"tau": tau, **{c: {"point": prof[c], "lo": ci[c][0], "hi": ci[c][1]} for c in configs}}
-    return {
-        "protocol": {"metric": metric, "reps": reps, "seed": seed, "ci": "95%, stratified bootstrap, percentile"},
-        "envs_order": envs,
-        "configs_order": configs,
-        "envs": tables,
-        "matched": matched,
-        "aggregate": aggregate,
-        "probability_of_improvement": poi,
-        "performance_profile": profile,
-        "paper_comparison": paper,
-        "notes": notes,
-    }
+    protocol = {"metric": metric, "reps": reps, "seed": seed, "ci": "95%, stratified bootstrap, percentile"}
+    return dict(protocol=protocol, envs_order=envs, configs_order=configs, envs=tables, matched=matched,
+                aggregate=aggregate, probability_of_improvement=poi, performance_profile=profile,
+                paper_comparison=paper, notes=notes)
 
 
 # ----------------------------------------------------------------------------- plots
@@ -399,9 +375,8 @@ def make_plots(summary, evals, out):
     ci = {c: np.array([agg.loc[c, [k + s for k in METRICS]].to_numpy(float) for s in ("_lo", "_hi")]) for c in configs}
     bottom = plt.rcParams["figure.subplot.bottom"] - 0.8 / (0.55 * len(configs))  # the x label 0.8 inch below
     kw = {"xlabel": f"success rate ({summary['protocol']['metric']} of each run)", "xlabel_y_coordinate": bottom}
-    fig, _ = plot_utils.plot_interval_estimates(
-        point, ci, list(METRICS.values()), configs, colors, row_height=0.55, **kw
-    )
+    kw.update(row_height=0.55)
+    fig, _ = plot_utils.plot_interval_estimates(point, ci, list(METRICS.values()), configs, colors, **kw)
     _save(fig, os.path.join(out, "aggregate_intervals.png"))
     prof = summary["performance_profile"]
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -568,11 +543,9 @@ def readme_targets(paths, blocks):
             except ReportError as exc:
                 raise ReportError(f"--readme {path}: {exc}") from None
             held.setdefault(b, []).append(path)
-    for b in blocks:
-        if b not in held:
-            raise ReportError(
-                f"the {b} block has no file with its markers ('{BLOCKS[b][0]}') among --readme {' '.join(paths)}"
-            )
+    for b in [b for b in blocks if b not in held]:
+        raise ReportError(f"the {b} block has no file with its markers ('{BLOCKS[b][0]}') among --readme "
+                          + " ".join(paths))
     return {b: held[b] for b in blocks}
 
 
@@ -650,12 +623,8 @@ def render_side_by_side(side, image_prefix=""):
     for e in side["entries"]:
         for name, r in e["rows"].items():
             cols = {"env": e["env_id"], "config": e["config"], "code": name, "runs": r["n_runs"]}
-            cols.update(
-                {
-                    "budget": f"{e['budget']:,}",
-                    **{f"IQM of {v} [95% CI]": _est(r, k)[0] for k, v in SIDE_SCORES.items()},
-                }
-            )
+            cols["budget"] = f"{e['budget']:,}"
+            cols.update({f"IQM of {v} [95% CI]": _est(r, k)[0] for k, v in SIDE_SCORES.items()})
             cols[f"against {ref} (both CIs overlap)"] = "reference" if name == ref else verdict[r["agrees"]]
             rows.append(cols)
     lines = md_table(pd.DataFrame(rows))
@@ -677,13 +646,8 @@ def main(argv=None):
     p.add_argument("--metric", choices=("best", "last"), default="best", help="score of a run (default: best)")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default: %(default)s)")
-    p.add_argument(
-        "--readme",
-        nargs="+",
-        default=[],
-        metavar="FILE",
-        help="Markdown files whose generated blocks (results, side-by-side) are replaced between their markers",
-    )
+    p.add_argument("--readme", nargs="+", default=[], metavar="FILE",
+                   help="Markdown files whose generated blocks (results, side-by-side) are replaced between markers")
     p.add_argument("--pair", action="append", metavar="'X vs Y'", help="probability-of-improvement pair (repeatable)")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
     p.add_argument("--side-by-side", nargs="+", default=[], metavar="NAME=DIR", help="code bases' runs, 1st: reference")

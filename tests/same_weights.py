@@ -3,7 +3,7 @@ crash-resume with the new one, SIGKILL after a checkpoint); the checkpoints' ten
 and eval.csv must be equal, bit for bit. For a change that must not alter training (e.g. while a grid runs the old
 code), with the old version checked out elsewhere (`git worktree add --detach ../old <commit>`):
 
-  python benchmarks/same_weights.py ../old . [--scripts sac_hier.py td3_hier.py] [--work DIR] [-- flags]
+  python tests/same_weights.py ../old . [--scripts sac_hier.py td3_hier.py] [--work DIR] [-- flags]
 
 Checkpoints are compared by content, not bytes: numpy arrays and tensors by dtype, shape and bytes, the rest by ==.
 Entries only one version has (e.g. a new counter) are listed, not compared. Exit code 1 when anything differs.

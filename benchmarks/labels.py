@@ -1,26 +1,6 @@
-"""The run-label language that benchmarks/run.py and benchmarks/report.py share.
-
-A label is the paper's name of a configuration, ``ALGORITHM [COMPONENTS] [OPTIONS]``:
-
-* ALGORITHM: ``Baseline``, ``HiER`` (``--hier``), ``ISE`` (``--ise self-paced``), ``HiER+`` (both).
-* COMPONENTS: an optional bracket with ``HER`` and/or ``PER`` joined by ``&`` (``[HER & PER]``).
-  HER is *off* unless named: ``Baseline`` = ``--no-her --no-per --no-hier --ise none``, ``HiER+ [HER]`` =
-  ``--her --no-per --hier --ise self-paced`` (the paper's names; the scripts' own ``--her`` default is on).
-* OPTIONS (ablations): brackets of ``key=value`` items, comma-separated or in separate brackets:
-    ``lambda=fix|predefined|ama`` (``fix -30`` also sets Z_lambda) -> ``--hier-lambda-mode`` [``--hier-lambda-fix``]
-    ``xi=fix|prioritized`` (``fix 0.25`` also sets Z_xi)        -> ``--hier-xi-mode`` [``--hier-xi``]
-    ``ise=predefined|self-paced|control|control-adaptive``        -> ``--ise``
-    ``<script-flag>=<value>`` any other kebab-case flag of the scripts, passed as ``--<flag> <value>``
-                              (``true``/``false`` give ``--<flag>``/``--no-<flag>``), e.g. ``hier-ama-m=0``.
-  ``lambda``/``xi`` need HiER or HiER+, ``ise`` needs ISE or HiER+. Examples: ``HiER [lambda=ama, hier-ama-m=0]``,
-  ``HiER+ [HER] [xi=fix 0.25]``, ``ISE [HER] [ise=control]``.
-
-Labels are parsed case-insensitively and canonicalised: components in the order HER, PER; options in the
-order lambda, xi, ise, then the others sorted; options equal to the paper defaults the scripts already use are
-dropped (``lambda=predefined``, ``lambda=fix -20`` -> ``lambda=fix``, ``ise=self-paced``, ``xi=fix 0.5``
-without PER, ``xi=prioritized`` with PER). So ``HiER+ [HER] [xi=fix 0.5]`` *is* ``HiER+ [HER]``.
-
-A run of td3_hier.py or ddpg_hier.py is reported with its algorithm in front (``TD3 HiER+``); SAC runs carry none.
+"""The run-label language that benchmarks/run.py and benchmarks/report.py share: ``ALGORITHM [COMPONENTS]
+[OPTIONS]``, the paper's name of a configuration (``Baseline``, ``HiER+ [HER]``, ``HiER [lambda=ama, hier-ama-m=0]``),
+parsed into its canonical Config and the scripts' flags. The grammar: docs/reproducing.md#config-labels.
 """
 
 import re
@@ -40,29 +20,16 @@ ISE_MODES = ("predefined", "self-paced", "control", "control-adaptive")
 DEFAULT_LAMBDA_FIX = -20.0  # the scripts' --hier-lambda-fix
 DEFAULT_XI = 0.5  # the scripts' --hier-xi
 # flags the label grammar or benchmarks/run.py sets: neither a raw option nor --extra may name them
-RESERVED = {
-    "her",
-    "no-her",
-    "per",
-    "no-per",
-    "hier",
-    "no-hier",
-    "ise",
-    "hier-lambda-mode",
-    "hier-lambda-fix",
-    "hier-xi-mode",
-    "hier-xi",
-    "env-id",
-    "seed",
-    "total-timesteps",
-    "eval-freq",
-    "eval-episodes",
-    "checkpoint-freq",
-    "runs-dir",
-    "run-name",
-    "resume",
-}
+RESERVED = set(
+    "her per hier ise hier-lambda-mode hier-lambda-fix hier-xi-mode hier-xi env-id seed total-timesteps eval-freq "
+    "eval-episodes checkpoint-freq runs-dir run-name resume".split()
+)
 FLAG_NAME = re.compile(r"^[a-z][a-z0-9]*(-[a-z0-9]+)*$")
+
+
+def reserved(flag):
+    """Is --flag one that the label grammar or benchmarks/run.py sets (RESERVED, also as --no-flag)?"""
+    return flag in RESERVED or flag.startswith("no-") and flag[3:] in RESERVED
 
 
 def _flag(name, value):
@@ -139,7 +106,7 @@ def _mode(label, key, value, default):
 
 
 def parse_config(label):
-    """Parse a config label (module docstring) into its canonical Config; ValueError names what is wrong."""
+    """A config label (docs/reproducing.md#config-labels) as its canonical Config; ValueError names what is wrong."""
     m = re.fullmatch(r"\s*([A-Za-z]+\+?)\s*((?:\[[^\[\]]*\]\s*)*)", label)
     if not m:
         raise ValueError(f"config {label!r}: expected 'ALGORITHM [COMPONENTS] [key=value, ...]'")
@@ -189,7 +156,7 @@ def parse_config(label):
         value = options[key]
         if not FLAG_NAME.match(key):
             raise ValueError(f"config {label!r}: option {key!r} is neither lambda, xi, ise nor a kebab-case flag")
-        if key in RESERVED or key.startswith("no-") and key[3:] in RESERVED:
+        if reserved(key):
             raise ValueError(f"config {label!r}: --{key} is set by the label or the runner; use the label syntax")
         if not value or " " in value:
             raise ValueError(f"config {label!r}: option {key}={value!r} needs one value without spaces")

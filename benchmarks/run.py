@@ -10,7 +10,7 @@
     python benchmarks/run.py --list-presets
 
 A label is the paper's name of a configuration (``Baseline [HER]``, ``HiER+ [HER] [xi=fix 0.25]``, ...; the grammar
-is in benchmarks/labels.py). A run is ``<results>/<script stem>__<env id>__<config slug>__s<seed>/``, a subprocess
+is in docs/reproducing.md). A run is ``<results>/<script stem>__<env id>__<config slug>__s<seed>/``, a subprocess
 with one thread; the same command skips the finished runs and those running elsewhere, and resumes the checkpointed
 ones. Ctrl-C or SIGTERM: the running runs checkpoint, exit code 130. The rules in full (run folders, config.json,
 failures, --print-commands, --dry-run, the progress line, --export): docs/reproducing.md; --ray: docs/cluster.md.
@@ -39,7 +39,7 @@ import uuid
 from dataclasses import dataclass
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from labels import ISE_MODES, RESERVED, Config, parse_config  # noqa: E402
+from labels import ISE_MODES, Config, parse_config, reserved  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -146,7 +146,7 @@ def expand(grid, results, python=sys.executable, script_dir=ROOT, checkpoint_fre
     """The grid (a preset's keys) as Runs, seed-major; labels are parsed and de-duplicated by their canonical form."""
     for token in extra:
         name = token.split("=", 1)[0]
-        if name.startswith("--") and (name[2:] in RESERVED or name[2:].startswith("no-") and name[3:] in RESERVED):
+        if name.startswith("--") and reserved(name[2:]):
             raise ValueError(f"--extra may not set {name}: the label, the runner or its own flag sets it")
     parsed = {}
     for label in grid["configs"]:

@@ -4,20 +4,7 @@
         [--seed 0] [--readme README.md [docs/fidelity.md ...]] [--pair "X vs Y" ...] [--no-plots]
         [--side-by-side NAME=DIR ...]
 
-Every folder below RESULTS_DIR with eval.csv and args.json is a run, named by its label (benchmarks/labels.py):
-the config.json that run.py writes beside it, or else the paper's name of its flags. A run's score is its *best*
-evaluation success rate (paper, Section V-A; ``--metric last``: its last). Per (env, config) and per config
-across envs: IQM, mean, median (per env: over runs; across envs: of per-env means) and optimality gap with 95%
-percentile stratified-bootstrap CIs (rliable); probability of improvement on the envs two configs share;
-performance profiles; learning curves. When the runs of an env reached different steps, it is also scored at the
-matched budget: the largest step a run of every config reached (shorter runs left out). Against the paper
-(benchmarks/paper_results.csv, at the matched budget when there is one): our IQM next to the paper's, ranks, and
-the order of each pair of configs both have. ``--side-by-side``: several code bases' runs (eval.csv + config.json)
-per (env, config) at their matched budget, IQM of best success and of AUC; the first NAME is the reference.
-Writes report.md, summary.json and figures into --out. ``--readme FILE ...``: each generated block replaces the
-text between its markers in the given files that hold them (the results block: ``<!-- results:start/end -->``, the
-side-by-side block: ``<!-- side-by-side:start/end -->``), with image links relative to each file; a block this run
-makes that no given file has markers for, or a given file with no markers at all, is an error before any work.
+What it reads, scores and writes: docs/reproducing.md#the-report.
 """
 
 import argparse

@@ -2,19 +2,7 @@
 
     python benchmarks/throughput.py --quick    # ~12 min; python benchmarks/throughput.py: ~40 min (--out: the JSON)
 
-The paper's configuration on PandaSlide-v3: HiER+ [HER] (``--hier --ise self-paced`` on the scripts' defaults:
-3x256 MLPs, batch 256, 50 updates every 50 env steps), 1000 random steps first, then learning; SB3 with the same
-hyperparameters (benchmarks/sb3_sac_her.py). Every measurement runs the real programs as subprocesses, in rounds
-(sac, sac --bf16, td3, ddpg, sb3, sac, ...) so that machine drift cancels; medians are reported. Two modes:
-
-* ``all-cores``: one run at a time on all the cores this process may use (``--threads`` = their number);
-* ``two-runs``: two runs of the program at once, one thread each, as a grid runs on two cores: the machine's
-  total steps/s is the sum of the two.
-
-* whole-loop steps/s: from the programs' own ``SPS=`` progress lines once learning has started;
-* ms per gradient update (all-cores): a run under ``python -m cProfile``, then pstats' cumulative time per call of
-  the script's inner function ``update`` (SB3: of ``SAC.train``, divided by its 50 gradient steps). cProfile adds a
-  little time to every Python call, so these are upper bounds, comparable between the programs.
+What it runs, the two modes (all-cores, two-runs) and how steps/s and ms per update are measured: docs/speed.md.
 """
 
 import argparse

@@ -13,6 +13,7 @@ import itertools
 import json
 import math
 import os
+import pathlib
 import re
 import sys
 import warnings
@@ -37,6 +38,7 @@ CI = ("", "_lo", "_hi")  # the columns of an estimate x: x, x_lo, x_hi (point, 9
 SIDE_SCORES = {"best": "best success", "auc": "mean success over the evaluations (AUC)"}
 PAPER = pd.read_csv(os.path.join(HERE, "paper_results.csv"), comment="#")
 PAPER_STEPS, PAPER_SEEDS = 500_000, 10
+F3 = "{:.3f}".format
 
 
 class ReportError(Exception):
@@ -46,20 +48,14 @@ class ReportError(Exception):
 # ----------------------------------------------------------------------------- runs
 
 
-def find_run_dirs(roots, need="args.json"):
-    """Folders below ``roots`` with eval.csv and ``need`` (args.json: our runs; config.json: any code's)."""
-    found = set()
-    for root in roots:
-        if not os.path.isdir(root):
-            raise ReportError(f"results directory does not exist: {root}")
-        found |= {os.path.normpath(d) for d, _, files in os.walk(root) if {"eval.csv", need} <= set(files)}
-    return sorted(found)
-
-
 def load_runs(roots, need="args.json"):
-    """(evals, notes): one row per evaluation of every run; incomplete rows (a run writing) are dropped."""
+    """(evals, notes): one row per evaluation of every run, a folder below ``roots`` with eval.csv and ``need``
+    (args.json: our runs; config.json: any code's); incomplete rows (a run writing) are dropped."""
+    for root in [r for r in roots if not os.path.isdir(r)]:
+        raise ReportError(f"results directory does not exist: {root}")
+    found = {os.path.normpath(d) for root in roots for d, _, files in os.walk(root) if {"eval.csv", need} <= set(files)}
     frames, notes = [], []
-    for d in find_run_dirs(roots, need):
+    for d in sorted(found):
         args = {}
         try:
             for name in ("config.json", "args.json"):  # args.json wins; config.json adds run.py's label
@@ -400,10 +396,6 @@ def _est(t, k):
     return [f"{p:.3f} [{lo:.3f}, {hi:.3f}]" for p, lo, hi in rows]
 
 
-def _f(column, digits=3):
-    return column.map(f"{{:.{digits}f}}".format)
-
-
 def _stat_columns(t, what):
     return {f"{name} ({what})": _est(t, k) for k, name in METRICS.items()}
 
@@ -416,8 +408,8 @@ def _seeds(n, unfinished, short):
 def _env_table(t, what):
     cols = {"Config": t.index, "Seeds": list(map(_seeds, t.n_runs, t.n_unfinished, t.n_short))}
     cols.update({"Budget": t.budget.map("{:,}".format), **_stat_columns(t, what)})
-    cols.update({"Max": _f(t["max"]), "Std": _f(t["std"]), "Last success": _f(t.last_success)})
-    cols["Last return"] = _f(t.last_return, 2)
+    cols.update({"Max": t["max"].map(F3), "Std": t["std"].map(F3), "Last success": t.last_success.map(F3)})
+    cols["Last return"] = t.last_return.map("{:.2f}".format)
     return md_table(pd.DataFrame(cols))
 
 
@@ -450,7 +442,7 @@ def render_markdown(summary, image_prefix=None, level=2):
     cols = {"Config": agg.index, "Envs": agg.n_envs, "Runs/env": agg.runs_per_env, **_stat_columns(agg, what)}
     text = "rliable aggregates over all runs and envs of a config (median = median of per-env means); runs/env:"
     out += [f"{h} Aggregate across envs", "", text + " the runs used per env (the smallest count of the config).", ""]
-    out += md_table(pd.DataFrame({**cols, "Last success": _f(agg.last_success)}))
+    out += md_table(pd.DataFrame({**cols, "Last success": agg.last_success.map(F3)}))
     out += image("aggregate metrics", "aggregate_intervals.png")
     out += image("performance profile", "performance_profile.png")
     out += ["", f"{h} Probability of improvement", ""]
@@ -655,8 +647,8 @@ def main(argv=None):
         if not a.no_plots:
             make_plots(summary, evals, a.out)
         write_json(os.path.join(a.out, "summary.json"), summary)
-        with open(os.path.join(a.out, "report.md"), "w", encoding="utf-8") as f:
-            f.write("# HiER results report\n\n" + render_markdown(summary, None if a.no_plots else ""))
+        report_md = "# HiER results report\n\n" + render_markdown(summary, None if a.no_plots else "")
+        pathlib.Path(a.out, "report.md").write_text(report_md, encoding="utf-8")
         for path in targets.get("results", []):  # image links relative to each file
             update_readme(path, render_markdown(summary, None if a.no_plots else image_prefix(path, a.out), level=3))
         if sources:
@@ -665,8 +657,7 @@ def main(argv=None):
                 plot_side_by_side(side, a.out, a.reps, a.seed)
             entries = [{k: v for k, v in e.items() if k != "evals"} for e in side["entries"]]
             write_json(os.path.join(a.out, "side_by_side.json"), {**side, "entries": entries})
-            with open(os.path.join(a.out, "side_by_side.md"), "w", encoding="utf-8") as f:
-                f.write(render_side_by_side(side))
+            pathlib.Path(a.out, "side_by_side.md").write_text(render_side_by_side(side), encoding="utf-8")
             for path in targets.get("side-by-side", []):
                 update_readme(path, render_side_by_side(side, image_prefix(path, a.out)), SIDE_START, SIDE_END)
     except ReportError as exc:

@@ -23,6 +23,7 @@ import csv
 import datetime
 import fcntl
 import glob
+import itertools
 import json
 import logging
 import os
@@ -154,19 +155,16 @@ def expand(grid, results, python=sys.executable, script_dir=ROOT, checkpoint_fre
         if parsed.setdefault(cfg.slug, cfg) != cfg:
             raise ValueError(f"configs {parsed[cfg.slug].label!r} and {cfg.label!r} have the same slug")
     results, runs = os.path.abspath(results), []
-    budget = "--total-timesteps {total_timesteps} --eval-freq {eval_freq} --eval-episodes {eval_episodes}".format(
-        **grid
-    )
+    budget = ["--total-timesteps", str(grid["total_timesteps"]), "--eval-freq", str(grid["eval_freq"])]
+    budget += ["--eval-episodes", str(grid["eval_episodes"])]
     checkpoint = ["--checkpoint-freq", str(checkpoint_freq)] if checkpoint_freq is not None else []
-    for seed in dict.fromkeys(grid["seeds"]):
-        for script in dict.fromkeys(grid["scripts"]):
-            script = os.path.abspath(os.path.join(script_dir, script))
-            for env_id in dict.fromkeys(grid["env_ids"]):
-                for cfg in parsed.values():
-                    name = run_name(script, env_id, cfg, seed)
-                    cmd = [python, script, "--env-id", env_id, "--seed", str(seed), *budget.split(), *cfg.flags]
-                    cmd += [*checkpoint, "--runs-dir", results, "--run-name", name, "--threads", "1", *extra]
-                    runs.append(Run(script, env_id, cfg, seed, name, os.path.join(results, name), tuple(cmd)))
+    axes = [dict.fromkeys(grid[k]) for k in ("seeds", "scripts", "env_ids")] + [parsed.values()]
+    for seed, script, env_id, cfg in itertools.product(*axes):
+        script = os.path.abspath(os.path.join(script_dir, script))
+        name = run_name(script, env_id, cfg, seed)
+        cmd = [python, script, "--env-id", env_id, "--seed", str(seed), *budget, *cfg.flags]
+        cmd += [*checkpoint, "--runs-dir", results, "--run-name", name, "--threads", "1", *extra]
+        runs.append(Run(script, env_id, cfg, seed, name, os.path.join(results, name), tuple(cmd)))
     return runs
 
 
@@ -356,7 +354,7 @@ class RayBackend:
         with open(self.probe[0], "w") as f:
             f.write(token)
         self.task = ray.remote(execute).options(num_cpus=1, max_retries=retries, retry_exceptions=False)
-        self.refs = []
+        self.refs = {}  # future: its ObjectRef
         self.cpus, self.cpus_at = 1, 0.0
 
     def check_nodes(self):
@@ -375,19 +373,21 @@ class RayBackend:
         return self.cpus
 
     def submit(self, run):
-        self.refs.append(self.task.remote(run, self.term_timeout, probe=self.probe, lock_wait=30.0,
-                                         preexec_fn=die_with_parent))
-        return self.refs[-1].future()
+        ref = self.task.remote(run, self.term_timeout, probe=self.probe, lock_wait=30.0, preexec_fn=die_with_parent)
+        future = ref.future()
+        self.refs[future] = ref
+        return future
 
     def stop(self):
         """Cancel the tasks: each SIGTERMs its script and waits for its checkpoint; force what is left after that."""
-        for ref in self.refs:
+        refs = [ref for future, ref in self.refs.items() if not future.done()]
+        for ref in refs:
             self.ray.cancel(ref)
         try:
-            self.ray.wait(self.refs, num_returns=len(self.refs), timeout=self.term_timeout + 10)
+            self.ray.wait(refs, num_returns=len(refs), timeout=self.term_timeout + 10)
         except KeyboardInterrupt:
             pass
-        for ref in self.refs:
+        for ref in refs:
             self.ray.cancel(ref, force=True)
 
     def close(self):
@@ -587,14 +587,12 @@ def list_presets(out=None):
 
 
 def ray_backend(args):
-    """The RayBackend of --ray, or exit with a one-line error."""
-    try:
-        import ray  # noqa: F401  (only with --ray: the scripts and the local runner never need it)
-    except ImportError:
-        sys.exit("error: --ray needs the ray package: pip install -r benchmarks/requirements.txt")
+    """The RayBackend of --ray, or exit with a one-line error (ray is imported only here: nothing else needs it)."""
     retries = 3 if args.ray_retries is None else args.ray_retries
     try:
         return RayBackend(args.ray, args.results, retries, args.term_timeout, args.workers)
+    except ImportError:
+        sys.exit("error: --ray needs the ray package: pip install -r benchmarks/requirements.txt")
     except (ConnectionError, RuntimeError, ValueError) as e:
         sys.exit(f"error: --ray {args.ray}: cannot connect ({type(e).__name__}: {e})")
 

@@ -39,6 +39,7 @@ SIDE_SCORES = {"best": "best success", "auc": "mean success over the evaluations
 PAPER = pd.read_csv(os.path.join(HERE, "paper_results.csv"), comment="#")
 PAPER_STEPS, PAPER_SEEDS = 500_000, 10
 F3 = "{:.3f}".format
+RANKS = {"Our rank": "our_rank", "Paper rank": "paper_rank"}  # the columns of the paper comparison's ranks
 
 
 class ReportError(Exception):
@@ -332,9 +333,12 @@ def _legend(ax, n):
     ax.legend(fontsize="small", **({"loc": "upper left", "bbox_to_anchor": (1.02, 1.0)} if n > 6 else {}))
 
 
-def plot_curves(groups, title, path, reps, seed):
-    """Learning curves of {name: evals} with 95% CIs on one grid (rliable's sample-efficiency plot)."""
-    grid = curve_grid(pd.concat(groups.values()))
+def plot_curves(evals, by, order, title, path, reps, seed):
+    """Learning curves of the evals of each ``by`` value (in ``order``) with 95% CIs on one grid (rliable's
+    sample-efficiency plot)."""
+    groups = dict(tuple(evals.groupby(by)))
+    groups = {k: groups[k] for k in order if k in groups}
+    grid = curve_grid(evals)
     curves = {f"{k} (n={ev.run.nunique()})": learning_curve(ev, grid, reps, seed) for k, ev in groups.items()}
     fig, ax = plt.subplots(figsize=(7, 4.5))
     mean, ci = {k: c["mean"] for k, c in curves.items()}, {k: (c.lo, c.hi) for k, c in curves.items()}
@@ -348,10 +352,9 @@ def plot_curves(groups, title, path, reps, seed):
 def make_plots(summary, evals, out):
     reps, seed, configs = summary["protocol"]["reps"], summary["protocol"]["seed"], summary["configs_order"]
     for env in summary["envs_order"]:
-        groups = dict(tuple(evals[evals.env_id == env].groupby("config")))
-        groups = {c: groups[c] for c in configs if c in groups}
         title = f"{env}: evaluation success rate (mean, 95% bootstrap CI)"
-        plot_curves(groups, title, os.path.join(out, f"curves_{_safe_name(env)}.png"), reps, seed)
+        path = os.path.join(out, f"curves_{_safe_name(env)}.png")
+        plot_curves(evals[evals.env_id == env], "config", configs, title, path, reps, seed)
     colors = dict(zip(configs, sns.color_palette("colorblind" if len(configs) <= 10 else "tab20", len(configs))))
     agg = summary["aggregate"]
     point = {c: agg.loc[c, list(METRICS)].to_numpy(float) for c in configs}
@@ -474,7 +477,7 @@ def render_markdown(summary, image_prefix=None, level=2):
         cols = {"Config": r.index, "Seeds": r.n_runs, "Budget": r.budget.map("{:,}".format)}
         cols.update({f"IQM ({what}) [95% CI]": _est(r, "iqm"), "Paper IQM (best, 5e5 steps)": paper})
         cols["Paper inside our CI"] = list(map(_inside, r.paper_inside_ci, r.n_runs))
-        cols.update({"Our rank": r.our_rank.map(_rank), "Paper rank": r.paper_rank.map(_rank)})
+        cols.update({k: r[c].map("{:.0f}".format).replace("nan", "-") for k, c in RANKS.items()})
         out += [*md_table(pd.DataFrame(cols)), "", pc["sentence"], "", pc["caveat"]]
     if summary["notes"]:
         out += ["", f"{h} Notes", "", *[f"- {n}" for n in summary["notes"]]]
@@ -488,10 +491,6 @@ def _inside(inside, n_runs):
     if n_runs < 2:
         return "one run"
     return "yes" if inside else "no"
-
-
-def _rank(x):
-    return "-" if x != x else str(int(x))
 
 
 def replace_between_markers(text, block, start=START_MARKER, end=END_MARKER):
@@ -590,10 +589,8 @@ def plot_side_by_side(side, out, reps, seed):
     """One learning-curve figure per (env, config): every source's mean success with its 95% bootstrap CI."""
     for e in side["entries"]:
         e["image"] = f"side_by_side_{_safe_name(e['env_id'])}_{_safe_name(e['config'])}.png"
-        groups = dict(tuple(e["evals"].groupby("source")))
         title = f"{e['env_id']}, {e['config']}: evaluation success rate (mean, 95% bootstrap CI)"
-        groups = {n: groups[n] for n in side["sources"] if n in groups}
-        plot_curves(groups, title, os.path.join(out, e["image"]), reps, seed)
+        plot_curves(e["evals"], "source", side["sources"], title, os.path.join(out, e["image"]), reps, seed)
 
 
 def render_side_by_side(side, image_prefix=""):

@@ -56,6 +56,21 @@ def start_script(script, args, runs_dir, run_name="run", python=(sys.executable,
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(runs_dir), env=env)
 
 
+# the Ctrl-C tests' stand-in for an agent script: it marks its run folder "started", prints a progress line and
+# sleeps; on SIGTERM it writes checkpoint.pt ("saved") and exits 143, as a script does
+SLOW_SCRIPT = """import os, signal, sys, time
+argv = sys.argv[1:]
+run_dir = os.path.join(argv[argv.index("--runs-dir") + 1], argv[argv.index("--run-name") + 1])
+def on_term(signum, frame):
+    open(os.path.join(run_dir, "checkpoint.pt"), "w").write("saved")
+    sys.exit(143)
+signal.signal(signal.SIGTERM, on_term)
+open(os.path.join(run_dir, "started"), "w").close()
+print("global_step=40", flush=True)
+time.sleep(120)
+"""
+
+
 def read_eval(run_dir):
     with open(os.path.join(run_dir, "eval.csv")) as f:
         return list(csv.reader(f))

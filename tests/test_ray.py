@@ -12,7 +12,7 @@ import tempfile
 import time
 
 import pytest
-from conftest import ROOT, load_benchmark, read_eval
+from conftest import ROOT, SLOW_SCRIPT, load_benchmark, read_eval
 
 run = load_benchmark("run")
 ray = pytest.importorskip("ray")
@@ -176,23 +176,9 @@ def test_a_killed_ray_worker_is_retried_and_the_run_resumes_from_its_checkpoint(
     assert read_eval(results / name) == read_eval(tmp_path / "local" / name)
 
 
-SLOW = """
-import os, signal, sys, time
-argv = sys.argv[1:]
-run_dir = os.path.join(argv[argv.index("--runs-dir") + 1], argv[argv.index("--run-name") + 1])
-def on_term(signum, frame):
-    open(os.path.join(run_dir, "checkpoint.pt"), "w").write("saved")
-    sys.exit(143)
-signal.signal(signal.SIGTERM, on_term)
-open(os.path.join(run_dir, "started"), "w").close()
-print("global_step=40", flush=True)
-time.sleep(120)
-"""
-
-
 @pytest.mark.slow
 def test_ctrl_c_cancels_the_ray_tasks_whose_scripts_checkpoint(head, tmp_path):
-    (tmp_path / "slow.py").write_text(SLOW)
+    (tmp_path / "slow.py").write_text(SLOW_SCRIPT)
     results = tmp_path / "res"
     argv = ["--scripts", "slow.py", "--script-dir", str(tmp_path), "--env-ids", "E-v0", "--configs", "Baseline",
             "HiER", "ISE", "--seeds", "1", "--total-timesteps", "100", "--results", str(results),

@@ -12,6 +12,7 @@ import textwrap
 import time
 
 import pytest
+from conftest import SLOW_SCRIPT
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
@@ -428,21 +429,8 @@ def test_missing_script_is_an_error(tmp_path):
         run.main(one_run(tmp_path, "nope.py"))
 
 
-SLOW = textwrap.dedent("""
-    import os, signal, sys, time
-    argv = sys.argv[1:]
-    run_dir = os.path.join(argv[argv.index("--runs-dir") + 1], argv[argv.index("--run-name") + 1])
-    def on_term(signum, frame):
-        open(os.path.join(run_dir, "checkpoint.pt"), "w").write("saved")
-        sys.exit(0)
-    signal.signal(signal.SIGTERM, on_term)
-    open(os.path.join(run_dir, "started"), "w").close()
-    time.sleep(60)
-""")
-
-
 def test_ctrl_c_terminates_children_which_checkpoint(tmp_path):
-    (tmp_path / "slow.py").write_text(SLOW)
+    (tmp_path / "slow.py").write_text(SLOW_SCRIPT)
     results = tmp_path / "res"
     cmd = [
         sys.executable,

@@ -502,16 +502,14 @@ def replace_between_markers(text, block, start=START_MARKER, end=END_MARKER):
 
 
 def readme_targets(paths, blocks):
-    """{block: the files of ``paths`` holding its markers} for each block of ``blocks`` (names of BLOCKS).
-
-    Raises ReportError, before any work, for a missing file, a file with no markers, malformed markers, and a block
-    that no file has markers for."""
-    held = {}
+    """{block: the files of ``paths`` holding its markers} for each block of ``blocks`` (names of BLOCKS). Raises
+    ReportError, before any work, for a missing file, a file with no markers, malformed markers, and a block that
+    no file has markers for."""
+    held = {b: [] for b in BLOCKS}
     for path in paths:
         if not os.path.isfile(path):
             raise ReportError(f"--readme file not found: {path}")
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
+        text = pathlib.Path(path).read_text(encoding="utf-8")
         found = [b for b, (start, end) in BLOCKS.items() if start in text or end in text]
         if not found:
             raise ReportError(f"--readme {path} holds no block markers ({', '.join(s for s, _ in BLOCKS.values())})")
@@ -520,8 +518,8 @@ def readme_targets(paths, blocks):
                 replace_between_markers(text, "", *BLOCKS[b])
             except ReportError as exc:
                 raise ReportError(f"--readme {path}: {exc}") from None
-            held.setdefault(b, []).append(path)
-    for b in [b for b in blocks if b not in held]:
+            held[b].append(path)
+    for b in [b for b in blocks if not held[b]]:
         raise ReportError(f"the {b} block has no file with its markers ('{BLOCKS[b][0]}') among --readme "
                           + " ".join(paths))
     return {b: held[b] for b in blocks}

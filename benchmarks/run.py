@@ -269,7 +269,10 @@ def execute(run, term_timeout, stopping=None, killing=None, probe=None, lock_wai
             proc.send_signal(signal.SIGTERM)  # the scripts checkpoint and exit
         deadline = time.time() + term_timeout
         while proc.poll() is None and time.time() < deadline and not (killing and killing.is_set()):
-            time.sleep(0.05)
+            try:
+                time.sleep(0.05)
+            except KeyboardInterrupt:  # ray.cancel again: the script still gets its term_timeout s
+                pass
         if proc.poll() is None:
             proc.kill()
             proc.wait()
@@ -384,7 +387,7 @@ class RayBackend:
         for ref in refs:
             self.ray.cancel(ref)
         try:
-            self.ray.wait(refs, num_returns=len(refs), timeout=self.term_timeout + 10)
+            refs = self.ray.wait(refs, num_returns=len(refs), timeout=self.term_timeout + 10)[1]
         except KeyboardInterrupt:
             pass
         for ref in refs:

@@ -4,20 +4,7 @@
         [--seed 0] [--readme README.md [docs/fidelity.md ...]] [--pair "X vs Y" ...] [--no-plots]
         [--side-by-side NAME=DIR ...]
 
-Every folder below RESULTS_DIR with eval.csv and args.json is a run, named by its label (benchmarks/labels.py):
-the config.json that run.py writes beside it, or else the paper's name of its flags. A run's score is its *best*
-evaluation success rate (paper, Section V-A; ``--metric last``: its last). Per (env, config) and per config
-across envs: IQM, mean, median (per env: over runs; across envs: of per-env means) and optimality gap with 95%
-percentile stratified-bootstrap CIs (rliable); probability of improvement on the envs two configs share;
-performance profiles; learning curves. When the runs of an env reached different steps, it is also scored at the
-matched budget: the largest step a run of every config reached (shorter runs left out). Against the paper
-(benchmarks/paper_results.csv, at the matched budget when there is one): our IQM next to the paper's, ranks, and
-the order of each pair of configs both have. ``--side-by-side``: several code bases' runs (eval.csv + config.json)
-per (env, config) at their matched budget, IQM of best success and of AUC; the first NAME is the reference.
-Writes report.md, summary.json and figures into --out. ``--readme FILE ...``: each generated block replaces the
-text between its markers in the given files that hold them (the results block: ``<!-- results:start/end -->``, the
-side-by-side block: ``<!-- side-by-side:start/end -->``), with image links relative to each file; a block this run
-makes that no given file has markers for, or a given file with no markers at all, is an error before any work.
+What it reads, scores and writes: docs/reproducing.md#the-report.
 """
 
 import argparse
@@ -26,6 +13,7 @@ import itertools
 import json
 import math
 import os
+import pathlib
 import re
 import sys
 import warnings
@@ -50,6 +38,8 @@ CI = ("", "_lo", "_hi")  # the columns of an estimate x: x, x_lo, x_hi (point, 9
 SIDE_SCORES = {"best": "best success", "auc": "mean success over the evaluations (AUC)"}
 PAPER = pd.read_csv(os.path.join(HERE, "paper_results.csv"), comment="#")
 PAPER_STEPS, PAPER_SEEDS = 500_000, 10
+F3 = "{:.3f}".format
+RANKS = {"Our rank": "our_rank", "Paper rank": "paper_rank"}  # the columns of the paper comparison's ranks
 
 
 class ReportError(Exception):
@@ -59,20 +49,14 @@ class ReportError(Exception):
 # ----------------------------------------------------------------------------- runs
 
 
-def find_run_dirs(roots, need="args.json"):
-    """Folders below ``roots`` with eval.csv and ``need`` (args.json: our runs; config.json: any code's)."""
-    found = set()
-    for root in roots:
-        if not os.path.isdir(root):
-            raise ReportError(f"results directory does not exist: {root}")
-        found |= {os.path.normpath(d) for d, _, files in os.walk(root) if {"eval.csv", need} <= set(files)}
-    return sorted(found)
-
-
 def load_runs(roots, need="args.json"):
-    """(evals, notes): one row per evaluation of every run; incomplete rows (a run writing) are dropped."""
+    """(evals, notes): one row per evaluation of every run, a folder below ``roots`` with eval.csv and ``need``
+    (args.json: our runs; config.json: any code's); incomplete rows (a run writing) are dropped."""
+    for root in [r for r in roots if not os.path.isdir(r)]:
+        raise ReportError(f"results directory does not exist: {root}")
+    found = {os.path.normpath(d) for root in roots for d, _, files in os.walk(root) if {"eval.csv", need} <= set(files)}
     frames, notes = [], []
-    for d in find_run_dirs(roots, need):
+    for d in sorted(found):
         args = {}
         try:
             for name in ("config.json", "args.json"):  # args.json wins; config.json adds run.py's label
@@ -248,32 +232,20 @@ def paper_comparison(table, env, metric, budget=None):
     elif pairs.empty:
         sentence = f"On {env} fewer than two of our configs (of one agent) have a paper number: no ordering to check."
     else:
-        sentence = (
-            f"On {env}{at}, our IQM order of the {len(pairs)} pair(s) of configs we share with the paper:"
-            f" {n.get('agrees', 0)} agree, {n.get('disagrees', 0)} disagree, {n.get('paper tie', 0)} tied in the"
-            f" paper; {n_tie} within our 95% CIs and {n_one} more on one run of a config (not resolved by our seeds): "
-            + "; ".join(_pair_text(p) for p in pairs.itertuples())
-            + "."
-        )
+        sentence = (f"On {env}{at}, our IQM order of the {len(pairs)} pair(s) of configs we share with the paper:"
+                    f" {n.get('agrees', 0)} agree, {n.get('disagrees', 0)} disagree, {n.get('paper tie', 0)} tied in"
+                    f" the paper; {n_tie} within our 95% CIs and {n_one} more on one run of a config (not resolved by"
+                    f" our seeds): {'; '.join(_pair_text(p) for p in pairs.itertuples())}.")
     b, s = rows.budget.tolist(), rows.n_runs.tolist()
-    caveat = (
-        f"Caveat: our budget is {_span(b, '{:,}'.format)} steps ({_span(b, lambda x: f'{x / PAPER_STEPS:.1%}')} of"
-        f" the paper's {PAPER_STEPS:,}) and our seeds are {_span(s)} per config (the paper's: {PAPER_SEEDS}); the"
-        " paper's numbers are at its full budget, so orderings seen with less need not hold there."
-    )
+    caveat = (f"Caveat: our budget is {_span(b, '{:,}'.format)} steps ({_span(b, lambda x: f'{x / PAPER_STEPS:.1%}')}"
+              f" of the paper's {PAPER_STEPS:,}) and our seeds are {_span(s)} per config (the paper's: {PAPER_SEEDS});"
+              " the paper's numbers are at its full budget, so orderings seen with less need not hold there.")
     if min(b) == max(b) == PAPER_STEPS and min(s) >= PAPER_SEEDS:
         caveat = f"Caveat: our budget ({PAPER_STEPS:,} steps) and seeds ({_span(s)}) match the paper's."
     if metric != "best":
         caveat += f" Our score here is the {metric} evaluation success rate, the paper's the best."
     paper_env = None if paper.empty else paper.paper_task.iloc[0]
-    return {
-        "budget": budget,
-        "paper_env": paper_env,
-        "rows": rows,
-        "pairs": pairs,
-        "sentence": sentence,
-        "caveat": caveat,
-    }
+    return dict(budget=budget, paper_env=paper_env, rows=rows, pairs=pairs, sentence=sentence, caveat=caveat)
 
 
 # ----------------------------------------------------------------------------- the summary
@@ -283,11 +255,8 @@ def _unfinished(runs):
     """Notes on the runs of one env without summary.json or with fewer evaluations than the longest of their config."""
     notes = []
     for r, n in zip(runs.itertuples(), runs.groupby("config").n_evals.transform("max")):
-        why = [
-            w
-            for w, bad in (("no summary.json", not r.finished), (f"{r.n_evals}/{n} evaluations", r.n_evals < n))
-            if bad
-        ]
+        why = [w for w, bad in (("no summary.json", not r.finished), (f"{r.n_evals}/{n} evaluations", r.n_evals < n))
+               if bad]
         if why:
             notes.append(f"{r.env_id} / {r.config} seed {r.seed}: unfinished ({', '.join(why)}) - `{r.run}`")
     return notes
@@ -323,9 +292,8 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         scores[c], n = score_matrix(cr, metric, cenvs)
         aggregate[c] = {"envs": cenvs, "n_envs": len(cenvs), "runs_per_env": n, "last_success": cr["last"].mean()}
         if (cr.groupby("env_id").size() != n).any():
-            notes.append(
-                f"aggregate / {c}: unequal run counts across envs, the first {n} runs (by seed) of each are used"
-            )
+            notes.append(f"aggregate / {c}: unequal run counts across envs, the first {n} runs (by seed) of each are"
+                         " used")
     for c, est in intervals(scores, aggregate_metrics, reps, seed).items():
         aggregate[c].update(estimates(est))
     aggregate = pd.DataFrame(aggregate).T
@@ -347,18 +315,10 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
     with seeded_global_rng(seed):
         prof, ci = library.create_performance_profile(scores, tau, reps=reps)
     profile = {"tau": tau, **{c: {"point": prof[c], "lo": ci[c][0], "hi": ci[c][1]} for c in configs}}
-    return {
-        "protocol": {"metric": metric, "reps": reps, "seed": seed, "ci": "95%, stratified bootstrap, percentile"},
-        "envs_order": envs,
-        "configs_order": configs,
-        "envs": tables,
-        "matched": matched,
-        "aggregate": aggregate,
-        "probability_of_improvement": poi,
-        "performance_profile": profile,
-        "paper_comparison": paper,
-        "notes": notes,
-    }
+    protocol = {"metric": metric, "reps": reps, "seed": seed, "ci": "95%, stratified bootstrap, percentile"}
+    return dict(protocol=protocol, envs_order=envs, configs_order=configs, envs=tables, matched=matched,
+                aggregate=aggregate, probability_of_improvement=poi, performance_profile=profile,
+                paper_comparison=paper, notes=notes)
 
 
 # ----------------------------------------------------------------------------- plots
@@ -373,9 +333,12 @@ def _legend(ax, n):
     ax.legend(fontsize="small", **({"loc": "upper left", "bbox_to_anchor": (1.02, 1.0)} if n > 6 else {}))
 
 
-def plot_curves(groups, title, path, reps, seed):
-    """Learning curves of {name: evals} with 95% CIs on one grid (rliable's sample-efficiency plot)."""
-    grid = curve_grid(pd.concat(groups.values()))
+def plot_curves(evals, by, order, title, path, reps, seed):
+    """Learning curves of the evals of each ``by`` value (in ``order``) with 95% CIs on one grid (rliable's
+    sample-efficiency plot)."""
+    groups = dict(tuple(evals.groupby(by)))
+    groups = {k: groups[k] for k in order if k in groups}
+    grid = curve_grid(evals)
     curves = {f"{k} (n={ev.run.nunique()})": learning_curve(ev, grid, reps, seed) for k, ev in groups.items()}
     fig, ax = plt.subplots(figsize=(7, 4.5))
     mean, ci = {k: c["mean"] for k, c in curves.items()}, {k: (c.lo, c.hi) for k, c in curves.items()}
@@ -389,19 +352,17 @@ def plot_curves(groups, title, path, reps, seed):
 def make_plots(summary, evals, out):
     reps, seed, configs = summary["protocol"]["reps"], summary["protocol"]["seed"], summary["configs_order"]
     for env in summary["envs_order"]:
-        groups = dict(tuple(evals[evals.env_id == env].groupby("config")))
-        groups = {c: groups[c] for c in configs if c in groups}
         title = f"{env}: evaluation success rate (mean, 95% bootstrap CI)"
-        plot_curves(groups, title, os.path.join(out, f"curves_{_safe_name(env)}.png"), reps, seed)
+        path = os.path.join(out, f"curves_{_safe_name(env)}.png")
+        plot_curves(evals[evals.env_id == env], "config", configs, title, path, reps, seed)
     colors = dict(zip(configs, sns.color_palette("colorblind" if len(configs) <= 10 else "tab20", len(configs))))
     agg = summary["aggregate"]
     point = {c: agg.loc[c, list(METRICS)].to_numpy(float) for c in configs}
     ci = {c: np.array([agg.loc[c, [k + s for k in METRICS]].to_numpy(float) for s in ("_lo", "_hi")]) for c in configs}
     bottom = plt.rcParams["figure.subplot.bottom"] - 0.8 / (0.55 * len(configs))  # the x label 0.8 inch below
     kw = {"xlabel": f"success rate ({summary['protocol']['metric']} of each run)", "xlabel_y_coordinate": bottom}
-    fig, _ = plot_utils.plot_interval_estimates(
-        point, ci, list(METRICS.values()), configs, colors, row_height=0.55, **kw
-    )
+    kw.update(row_height=0.55)
+    fig, _ = plot_utils.plot_interval_estimates(point, ci, list(METRICS.values()), configs, colors, **kw)
     _save(fig, os.path.join(out, "aggregate_intervals.png"))
     prof = summary["performance_profile"]
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -438,10 +399,6 @@ def _est(t, k):
     return [f"{p:.3f} [{lo:.3f}, {hi:.3f}]" for p, lo, hi in rows]
 
 
-def _f(column, digits=3):
-    return column.map(f"{{:.{digits}f}}".format)
-
-
 def _stat_columns(t, what):
     return {f"{name} ({what})": _est(t, k) for k, name in METRICS.items()}
 
@@ -454,8 +411,8 @@ def _seeds(n, unfinished, short):
 def _env_table(t, what):
     cols = {"Config": t.index, "Seeds": list(map(_seeds, t.n_runs, t.n_unfinished, t.n_short))}
     cols.update({"Budget": t.budget.map("{:,}".format), **_stat_columns(t, what)})
-    cols.update({"Max": _f(t["max"]), "Std": _f(t["std"]), "Last success": _f(t.last_success)})
-    cols["Last return"] = _f(t.last_return, 2)
+    cols.update({"Max": t["max"].map(F3), "Std": t["std"].map(F3), "Last success": t.last_success.map(F3)})
+    cols["Last return"] = t.last_return.map("{:.2f}".format)
     return md_table(pd.DataFrame(cols))
 
 
@@ -488,7 +445,7 @@ def render_markdown(summary, image_prefix=None, level=2):
     cols = {"Config": agg.index, "Envs": agg.n_envs, "Runs/env": agg.runs_per_env, **_stat_columns(agg, what)}
     text = "rliable aggregates over all runs and envs of a config (median = median of per-env means); runs/env:"
     out += [f"{h} Aggregate across envs", "", text + " the runs used per env (the smallest count of the config).", ""]
-    out += md_table(pd.DataFrame({**cols, "Last success": _f(agg.last_success)}))
+    out += md_table(pd.DataFrame({**cols, "Last success": agg.last_success.map(F3)}))
     out += image("aggregate metrics", "aggregate_intervals.png")
     out += image("performance profile", "performance_profile.png")
     out += ["", f"{h} Probability of improvement", ""]
@@ -520,7 +477,7 @@ def render_markdown(summary, image_prefix=None, level=2):
         cols = {"Config": r.index, "Seeds": r.n_runs, "Budget": r.budget.map("{:,}".format)}
         cols.update({f"IQM ({what}) [95% CI]": _est(r, "iqm"), "Paper IQM (best, 5e5 steps)": paper})
         cols["Paper inside our CI"] = list(map(_inside, r.paper_inside_ci, r.n_runs))
-        cols.update({"Our rank": r.our_rank.map(_rank), "Paper rank": r.paper_rank.map(_rank)})
+        cols.update({k: r[c].map("{:.0f}".format).replace("nan", "-") for k, c in RANKS.items()})
         out += [*md_table(pd.DataFrame(cols)), "", pc["sentence"], "", pc["caveat"]]
     if summary["notes"]:
         out += ["", f"{h} Notes", "", *[f"- {n}" for n in summary["notes"]]]
@@ -536,10 +493,6 @@ def _inside(inside, n_runs):
     return "yes" if inside else "no"
 
 
-def _rank(x):
-    return "-" if x != x else str(int(x))
-
-
 def replace_between_markers(text, block, start=START_MARKER, end=END_MARKER):
     """``text`` with what lies between the markers replaced by ``block``, in the text's line endings."""
     if text.count(start) != 1 or text.count(end) != 1 or text.index(end) < text.index(start):
@@ -549,16 +502,14 @@ def replace_between_markers(text, block, start=START_MARKER, end=END_MARKER):
 
 
 def readme_targets(paths, blocks):
-    """{block: the files of ``paths`` holding its markers} for each block of ``blocks`` (names of BLOCKS).
-
-    Raises ReportError, before any work, for a missing file, a file with no markers, malformed markers, and a block
-    that no file has markers for."""
-    held = {}
+    """{block: the files of ``paths`` holding its markers} for each block of ``blocks`` (names of BLOCKS). Raises
+    ReportError, before any work, for a missing file, a file with no markers, malformed markers, and a block that
+    no file has markers for."""
+    held = {b: [] for b in BLOCKS}
     for path in paths:
         if not os.path.isfile(path):
             raise ReportError(f"--readme file not found: {path}")
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
+        text = pathlib.Path(path).read_text(encoding="utf-8")
         found = [b for b, (start, end) in BLOCKS.items() if start in text or end in text]
         if not found:
             raise ReportError(f"--readme {path} holds no block markers ({', '.join(s for s, _ in BLOCKS.values())})")
@@ -567,12 +518,10 @@ def readme_targets(paths, blocks):
                 replace_between_markers(text, "", *BLOCKS[b])
             except ReportError as exc:
                 raise ReportError(f"--readme {path}: {exc}") from None
-            held.setdefault(b, []).append(path)
-    for b in blocks:
-        if b not in held:
-            raise ReportError(
-                f"the {b} block has no file with its markers ('{BLOCKS[b][0]}') among --readme {' '.join(paths)}"
-            )
+            held[b].append(path)
+    for b in [b for b in blocks if not held[b]]:
+        raise ReportError(f"the {b} block has no file with its markers ('{BLOCKS[b][0]}') among --readme "
+                          + " ".join(paths))
     return {b: held[b] for b in blocks}
 
 
@@ -638,10 +587,8 @@ def plot_side_by_side(side, out, reps, seed):
     """One learning-curve figure per (env, config): every source's mean success with its 95% bootstrap CI."""
     for e in side["entries"]:
         e["image"] = f"side_by_side_{_safe_name(e['env_id'])}_{_safe_name(e['config'])}.png"
-        groups = dict(tuple(e["evals"].groupby("source")))
         title = f"{e['env_id']}, {e['config']}: evaluation success rate (mean, 95% bootstrap CI)"
-        groups = {n: groups[n] for n in side["sources"] if n in groups}
-        plot_curves(groups, title, os.path.join(out, e["image"]), reps, seed)
+        plot_curves(e["evals"], "source", side["sources"], title, os.path.join(out, e["image"]), reps, seed)
 
 
 def render_side_by_side(side, image_prefix=""):
@@ -650,12 +597,8 @@ def render_side_by_side(side, image_prefix=""):
     for e in side["entries"]:
         for name, r in e["rows"].items():
             cols = {"env": e["env_id"], "config": e["config"], "code": name, "runs": r["n_runs"]}
-            cols.update(
-                {
-                    "budget": f"{e['budget']:,}",
-                    **{f"IQM of {v} [95% CI]": _est(r, k)[0] for k, v in SIDE_SCORES.items()},
-                }
-            )
+            cols["budget"] = f"{e['budget']:,}"
+            cols.update({f"IQM of {v} [95% CI]": _est(r, k)[0] for k, v in SIDE_SCORES.items()})
             cols[f"against {ref} (both CIs overlap)"] = "reference" if name == ref else verdict[r["agrees"]]
             rows.append(cols)
     lines = md_table(pd.DataFrame(rows))
@@ -677,13 +620,8 @@ def main(argv=None):
     p.add_argument("--metric", choices=("best", "last"), default="best", help="score of a run (default: best)")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default: %(default)s)")
-    p.add_argument(
-        "--readme",
-        nargs="+",
-        default=[],
-        metavar="FILE",
-        help="Markdown files whose generated blocks (results, side-by-side) are replaced between their markers",
-    )
+    p.add_argument("--readme", nargs="+", default=[], metavar="FILE",
+                   help="Markdown files whose generated blocks (results, side-by-side) are replaced between markers")
     p.add_argument("--pair", action="append", metavar="'X vs Y'", help="probability-of-improvement pair (repeatable)")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
     p.add_argument("--side-by-side", nargs="+", default=[], metavar="NAME=DIR", help="code bases' runs, 1st: reference")
@@ -704,8 +642,8 @@ def main(argv=None):
         if not a.no_plots:
             make_plots(summary, evals, a.out)
         write_json(os.path.join(a.out, "summary.json"), summary)
-        with open(os.path.join(a.out, "report.md"), "w", encoding="utf-8") as f:
-            f.write("# HiER results report\n\n" + render_markdown(summary, None if a.no_plots else ""))
+        report_md = "# HiER results report\n\n" + render_markdown(summary, None if a.no_plots else "")
+        pathlib.Path(a.out, "report.md").write_text(report_md, encoding="utf-8")
         for path in targets.get("results", []):  # image links relative to each file
             update_readme(path, render_markdown(summary, None if a.no_plots else image_prefix(path, a.out), level=3))
         if sources:
@@ -714,8 +652,7 @@ def main(argv=None):
                 plot_side_by_side(side, a.out, a.reps, a.seed)
             entries = [{k: v for k, v in e.items() if k != "evals"} for e in side["entries"]]
             write_json(os.path.join(a.out, "side_by_side.json"), {**side, "entries": entries})
-            with open(os.path.join(a.out, "side_by_side.md"), "w", encoding="utf-8") as f:
-                f.write(render_side_by_side(side))
+            pathlib.Path(a.out, "side_by_side.md").write_text(render_side_by_side(side), encoding="utf-8")
             for path in targets.get("side-by-side", []):
                 update_readme(path, render_side_by_side(side, image_prefix(path, a.out)), SIDE_START, SIDE_END)
     except ReportError as exc:

@@ -12,6 +12,7 @@ import textwrap
 import time
 
 import pytest
+from conftest import SLOW_SCRIPT
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
@@ -428,21 +429,8 @@ def test_missing_script_is_an_error(tmp_path):
         run.main(one_run(tmp_path, "nope.py"))
 
 
-SLOW = textwrap.dedent("""
-    import os, signal, sys, time
-    argv = sys.argv[1:]
-    run_dir = os.path.join(argv[argv.index("--runs-dir") + 1], argv[argv.index("--run-name") + 1])
-    def on_term(signum, frame):
-        open(os.path.join(run_dir, "checkpoint.pt"), "w").write("saved")
-        sys.exit(0)
-    signal.signal(signal.SIGTERM, on_term)
-    open(os.path.join(run_dir, "started"), "w").close()
-    time.sleep(60)
-""")
-
-
 def test_ctrl_c_terminates_children_which_checkpoint(tmp_path):
-    (tmp_path / "slow.py").write_text(SLOW)
+    (tmp_path / "slow.py").write_text(SLOW_SCRIPT)
     results = tmp_path / "res"
     cmd = [
         sys.executable,
@@ -548,7 +536,7 @@ def test_progress_line_counts_runs_and_env_steps(tmp_path):
             "HiER", "ISE", "--seeds", "1", "--total-timesteps", "100", "--results", str(tmp_path / "res")]
     runs = run.grid_from_args(run.parse_args(argv)[1])
     out = io.StringIO()
-    failed, elsewhere, interrupted = run.run_pool([(r, "fresh") for r in runs], 2, out=out, progress_every=0.3)
+    failed, elsewhere, interrupted = run.run_pool(runs, 2, out=out, progress_every=0.3)
     assert (failed, elsewhere, interrupted) == ([], [], False)
     lines = [line for line in out.getvalue().splitlines() if line.startswith("progress: ")]
     # while the first two run: 50 steps each printed, the third not started

@@ -4,7 +4,6 @@
 #   python td3_hier.py --env-id PandaSlide-v3 --hier --ise self-paced      # HiER+ [HER]
 import csv
 import fcntl
-import importlib.util
 import itertools
 import json
 import os
@@ -15,6 +14,7 @@ import signal
 import sys
 import time
 from dataclasses import asdict, dataclass, fields, replace
+from importlib.util import find_spec
 from typing import Literal, Optional
 
 import gymnasium as gym
@@ -132,9 +132,8 @@ class Args:
                  (">= 1", lambda v: v >= 1, "policy_frequency"))  # the agent's own
         bad = [f"--{k.replace('_', '-')} must be {rule}, got {getattr(self, k)}"
                for rule, ok, keys in rules for k in keys.split() if not ok(getattr(self, k))]
-        for k, module in (("capture_video", "moviepy"), ("track", "wandb")):
-            if getattr(self, k) and not importlib.util.find_spec(module):
-                bad.append(f"--{k.replace('_', '-')} needs {module} (pip install {module})")
+        bad += [f"--{k.replace('_', '-')} needs {m} (pip install {m})"
+                for k, m in (("capture_video", "moviepy"), ("track", "wandb")) if getattr(self, k) and not find_spec(m)]
         curriculum.register_paper_mazes()
         if self.env_id not in gym.registry:
             bad.append(f"--env-id {self.env_id!r} is not a registered environment (e.g. PandaSlide-v3, FetchSlide-v4, "
@@ -287,7 +286,9 @@ if __name__ == "__main__":
     if args.eval_only and args.capture_video:
         video_dir = os.path.join(run_dir, "videos", f"eval-only-{ckpt['global_step']}")
 
-    def make_envs():  # the training env (E2H-ISE wraps it) and the separate evaluation env (c = 1)
+    def make_envs(*old):  # the training env (E2H-ISE wraps it) and the separate evaluation env (c = 1); old: closed
+        for e in old:
+            e.close()
         return (make_env(args.env_id, args.seed, args.success_ends_episode, ise=args.ise != "none"),
                 make_env(args.env_id, args.seed + 1, args.success_ends_episode, video_dir=video_dir))
 
@@ -380,39 +381,34 @@ if __name__ == "__main__":
     if args.eval_only:
         actor.load_state_dict(ckpt["agent"]["actor"])
         success, ret, length = evaluate(actor, eval_env, args.eval_episodes, success_key, rngs["eval"], eval_episode)
-        print(f"eval-only: {args.resume} (global_step={ckpt['global_step']}), {args.eval_episodes} episodes at c = 1: "
-              f"success_rate={success:.6g} mean_return={ret:.6g} mean_length={length:.6g}")
-        env.close()
         eval_env.close()  # writes the last video
-        if video_dir:
-            print(f"videos: {video_dir}")
+        print(f"eval-only: {args.resume} (global_step={ckpt['global_step']}), {args.eval_episodes} episodes at c = 1: "
+              f"success_rate={success:.6g} mean_return={ret:.6g} mean_length={length:.6g}"
+              + (f"\nvideos: {video_dir}" if video_dir else ""))
         sys.exit(0)
 
     # TRY NOT TO MODIFY: the run folder, owned by one process (an OS lock, freed when it dies, SIGKILL too), logging
-    if not (ckpt or args.run_name):  # a default name never collides: if its folder exists, the next, __2, __3, ...
-        base_dir = run_dir
-        for n in itertools.count(2):
+    base_dir = run_dir
+    try:
+        for n in itertools.count(2):  # a default name never collides: if its folder exists, the next, __2, __3, ...
             try:
-                os.makedirs(run_dir)  # exclusive: one process creates it
+                os.makedirs(run_dir, exist_ok=bool(ckpt or args.run_name))  # a default name's: one process creates it
                 break
             except FileExistsError:
+                if ckpt or args.run_name:
+                    raise
                 run_dir = f"{base_dir}__{n}"
-            except OSError:
-                break  # reported below
         if run_dir != base_dir:
             print(f"the run folder {base_dir!r} exists: this run is {run_dir!r}", flush=True)
-    run_name = os.path.basename(run_dir)
-    ckpt_path = os.path.join(run_dir, "checkpoint.pt")
-    try:
-        os.makedirs(run_dir, exist_ok=True)
+        run_name = os.path.basename(run_dir)
+        ckpt_path = os.path.join(run_dir, "checkpoint.pt")
         lock = open(os.path.join(run_dir, "run.lock"), "a+")
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)  # held until this process ends
         if not ckpt and {"args.json", "checkpoint.pt"} & set(os.listdir(run_dir)):
             sys.exit(f"error: the run folder {run_dir!r} (--runs-dir, --run-name) holds a run already: continue it "
                      f"with --resume {ckpt_path}, or start a new run with another --run-name")
         lock.truncate(0)
-        lock.write(str(os.getpid()))  # the owner's pid, for the message below
-        lock.flush()
+        print(os.getpid(), end="", file=lock, flush=True)  # the owner's pid, for the message below
         if not ckpt:
             with open(os.path.join(run_dir, "args.json"), "w") as f:
                 json.dump({**asdict(args), "algo": ALGO, "run_name": run_name, "horizon": H}, f, indent=2)
@@ -423,9 +419,7 @@ if __name__ == "__main__":
         sys.exit(f"error: --runs-dir {args.runs_dir!r}: cannot write the run folder {run_dir!r} ({e.strerror})")
     if args.capture_video:  # fresh envs, the evaluation env recording into videos/{run name}
         video_dir = f"videos/{run_name}"
-        env.close()
-        eval_env.close()
-        env, eval_env = make_envs()
+        env, eval_env = make_envs(env, eval_env)
     if args.track:
         import wandb
         wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
@@ -442,8 +436,7 @@ if __name__ == "__main__":
     # TRY NOT TO MODIFY: resume, signals
     stats = {"ep_count": 0, "n_updates": 0, "best_eval": None, "last_eval": None,
              "actor_loss": torch.zeros((), device=device)}
-    parts = {"b_ser": b_ser, "b_hier": b_hier, "episode": episode, "ise": ise}  # numpy state: tensors in checkpoints
-    parts = {k: part for k, part in parts.items() if part is not None}
+    parts = {k: p for k, p in dict(b_ser=b_ser, b_hier=b_hier, episode=episode, ise=ise).items() if p is not None}
     if ckpt:
         for k, module in agent.items():
             module.load_state_dict(ckpt["agent"][k])
@@ -563,9 +556,7 @@ if __name__ == "__main__":
                 print(f"stopped at step {global_step}; resume with:\n  python {sys.argv[0]} --resume {ckpt_path}")
                 sys.exit(128 + stop[0])
             state = rng_state(env, rngs)  # fresh envs, as a resumed run has (PyBullet keeps solver state across resets)
-            env.close()
-            eval_env.close()
-            env, eval_env = make_envs()
+            env, eval_env = make_envs(env, eval_env)
             rng_state(env, rngs, state)
         bar.update()
 

@@ -232,22 +232,20 @@ def rng_state(env, rngs, state=None):
         return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
                 "cuda": torch.cuda.get_rng_state_all(), **{k: g.bit_generator.state for k, g in gens.items()}}
     random.setstate(state["python"])
-    np.random.set_state(plain(state["numpy"], numpy=True))
+    np.random.set_state(state["numpy"])
     torch.set_rng_state(state["torch"])
     torch.cuda.set_rng_state_all(state["cuda"])
     for k, g in gens.items():
         g.bit_generator.state = state[k]
 
 
-def plain(x, numpy=False):
-    """x with the numpy arrays in its dicts, lists and tuples as tensors (numpy=True: back), sharing their memory:
-    a checkpoint holds tensors and plain data only, which is all that torch.load(weights_only=True) reads."""
+def plain(x):
+    """x with the numpy arrays in its dicts, lists and tuples as tensors, sharing their memory: a checkpoint holds
+    tensors and plain data only, which is all that torch.load(weights_only=True) reads (numpy reads them back)."""
     if isinstance(x, dict):
-        return {k: plain(v, numpy) for k, v in x.items()}
+        return {k: plain(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return type(x)(plain(v, numpy) for v in x)
-    if numpy:
-        return x.numpy() if isinstance(x, torch.Tensor) else x
+        return type(x)(plain(v) for v in x)
     return torch.from_numpy(x) if isinstance(x, np.ndarray) else x
 
 
@@ -426,14 +424,11 @@ if __name__ == "__main__":
     eval_file.flush()
 
     # TRY NOT TO MODIFY: resume, signals
-    stats = {"ep_count": 0, "n_updates": 0, "best_eval": None, "last_eval": None}
+    stats = ckpt["stats"] if ckpt else {"ep_count": 0, "n_updates": 0, "best_eval": None, "last_eval": None}
     parts = {k: p for k, p in dict(b_ser=b_ser, b_hier=b_hier, episode=episode, ise=ise).items() if p is not None}
     if ckpt:
-        for k, module in agent.items():
-            module.load_state_dict(ckpt["agent"][k])
-        for k, part in parts.items():
-            part.load_state_dict(plain(ckpt["parts"][k], numpy=True))
-        stats = ckpt["stats"]
+        for k, x in {**agent, **parts}.items():  # the parts read their tensors as numpy arrays
+            x.load_state_dict(ckpt["agent" if k in agent else "parts"][k])
         rng_state(env, rngs, ckpt["rng"])
         print(f"resumed {run_dir} at global_step={ckpt['global_step']}", flush=True)
     last_ckpt_step = start_step - 1

@@ -5,7 +5,8 @@ number c in [0, 1]: c = 1 is the env's own (uniform) mu_0, c = 0 its centre poin
 between shrink mu_0 around that centre. c starts at 0 (Algorithm 1 line 1) and is updated once per
 training episode, before the next reset (line 19). Evaluation always uses c = 1 on a separate env.
 
-This module holds everything of the project that knows about environments:
+This module holds everything of the project that knows about environments, and the run state a checkpoint
+keeps beside the networks:
 
 * ``ISECurriculum`` -- the c schedule: ``predefined`` profile, ``self-paced`` (Eq. 5),
   ``control`` (Eq. 6) and ``control-adaptive`` (Eqs. 6-7).
@@ -15,17 +16,22 @@ This module holds everything of the project that knows about environments:
 * ``register_paper_mazes`` -- the paper's two PointMaze maps with the reward of Eq. 1.
 * ``env_family`` / ``goal_env_functions`` -- vectorised reward and termination of a goal env,
   as HER relabelling (``buffers.py``) needs them.
+* ``make_env`` -- the training scripts' env, with ``SuccessEndsEpisode`` and ``E2HISEWrapper``.
+* ``rng_state`` / ``plain`` -- what a checkpoint holds beside the networks: the state of every RNG
+  the run draws from (the env's action space too), and numpy state (buffers, curriculum) as tensors.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import random
 import sys
 from contextlib import contextmanager
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from buffers import PROFILES, Window, profile
 
@@ -413,3 +419,45 @@ class E2HISEWrapper(gym.Wrapper):
 
         return _patched(u, generate_target_goal=generate_target_goal, generate_reset_pos=generate_reset_pos,
                         position_noise_range=u.position_noise_range * c)
+
+
+def make_env(env_id: str, seed: int, success_ends: bool, ise: bool = False, video_dir: str | None = None):
+    """The training scripts' env: one goal env, a success ending its episode (``success_ends``), E2H-ISE
+    wrapping the training env only (evaluation keeps mu_0: c = 1), every episode recorded into ``video_dir``."""
+    with quiet():  # pybullet prints its argv when a panda-gym env connects
+        env = gym.make(env_id, render_mode="rgb_array") if video_dir else gym.make(env_id)
+    if video_dir:
+        env = gym.wrappers.RecordVideo(env, video_dir, episode_trigger=lambda e: True, disable_logger=True)
+    if success_ends:
+        env = SuccessEndsEpisode(env)
+    if ise:
+        env = E2HISEWrapper(env)
+    env.action_space.seed(seed)
+    return env
+
+
+# ---------------------------------------------------------------------------------------------------
+# The run's state for checkpoints: every RNG it draws from (the env's action space too), numpy as tensors
+# ---------------------------------------------------------------------------------------------------
+def rng_state(env, rngs, state=None):
+    """Every RNG the run draws from (python, numpy, torch, ours, the action space): returned, or set from `state`."""
+    gens = {**rngs, "action_space": env.action_space.np_random}
+    if state is None:
+        return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+                "cuda": torch.cuda.get_rng_state_all(), **{k: g.bit_generator.state for k, g in gens.items()}}
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+    torch.cuda.set_rng_state_all(state["cuda"])
+    for k, g in gens.items():
+        g.bit_generator.state = state[k]
+
+
+def plain(x):
+    """x with the numpy arrays in its dicts, lists and tuples as tensors, sharing their memory: a checkpoint holds
+    tensors and plain data only, which is all that torch.load(weights_only=True) reads (numpy reads them back)."""
+    if isinstance(x, dict):
+        return {k: plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return type(x)(plain(v) for v in x)
+    return torch.from_numpy(x) if isinstance(x, np.ndarray) else x

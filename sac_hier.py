@@ -141,20 +141,6 @@ class Args:
             sys.exit("error: " + "\nerror: ".join(bad))
 
 
-def make_env(env_id, seed, success_ends, ise=False, video_dir=None):
-    """One goal-conditioned env; E2H-ISE wraps the training env only (evaluation keeps mu_0, c = 1)."""
-    with curriculum.quiet():  # pybullet prints its argv when a panda-gym env connects
-        env = gym.make(env_id, render_mode="rgb_array") if video_dir else gym.make(env_id)
-    if video_dir:
-        env = gym.wrappers.RecordVideo(env, video_dir, episode_trigger=lambda e: True, disable_logger=True)
-    if success_ends:
-        env = curriculum.SuccessEndsEpisode(env)
-    if ise:
-        env = curriculum.E2HISEWrapper(env)
-    env.action_space.seed(seed)
-    return env
-
-
 class SoftQNetwork(nn.Module):
     """The twin critics Q_1, Q_2 as one network: weights stacked on a leading axis, one batched matmul per layer."""
 
@@ -236,30 +222,6 @@ def evaluate(actor, eval_env, n_episodes, success_key, rng, episode, b_hier=None
     return tuple(float(x) for x in np.mean(results, axis=0))
 
 
-def rng_state(env, rngs, state=None):
-    """Every RNG the run draws from (python, numpy, torch, ours, the action space): returned, or set from `state`."""
-    gens = {**rngs, "action_space": env.action_space.np_random}
-    if state is None:
-        return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-                "cuda": torch.cuda.get_rng_state_all(), **{k: g.bit_generator.state for k, g in gens.items()}}
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
-    torch.set_rng_state(state["torch"])
-    torch.cuda.set_rng_state_all(state["cuda"])
-    for k, g in gens.items():
-        g.bit_generator.state = state[k]
-
-
-def plain(x):
-    """x with the numpy arrays in its dicts, lists and tuples as tensors, sharing their memory: a checkpoint holds
-    tensors and plain data only, which is all that torch.load(weights_only=True) reads (numpy reads them back)."""
-    if isinstance(x, dict):
-        return {k: plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return type(x)(plain(v) for v in x)
-    return torch.from_numpy(x) if isinstance(x, np.ndarray) else x
-
-
 if __name__ == "__main__":
     args = tyro.cli(Args)
     ckpt = None
@@ -295,8 +257,8 @@ if __name__ == "__main__":
     def make_envs(*old):  # the training env (E2H-ISE wraps it) and the separate evaluation env (c = 1); old: closed
         for e in old:
             e.close()
-        return (make_env(args.env_id, args.seed, args.success_ends_episode, ise=args.ise != "none"),
-                make_env(args.env_id, args.seed + 1, args.success_ends_episode, video_dir=video_dir))
+        return (curriculum.make_env(args.env_id, args.seed, args.success_ends_episode, ise=args.ise != "none"),
+                curriculum.make_env(args.env_id, args.seed + 1, args.success_ends_episode, video_dir=video_dir))
 
     try:
         env, eval_env = make_envs()
@@ -447,7 +409,7 @@ if __name__ == "__main__":
     if ckpt:
         for k, x in {**agent, **parts}.items():  # the parts read their tensors as numpy arrays
             x.load_state_dict(ckpt["agent" if k in agent else "parts"][k])
-        rng_state(env, rngs, ckpt["rng"])
+        curriculum.rng_state(env, rngs, ckpt["rng"])
         print(f"resumed {run_dir} at global_step={ckpt['global_step']}", flush=True)
     last_ckpt_step = start_step - 1
     stop = []  # the signals received; the run checkpoints at the end of the episode
@@ -550,8 +512,8 @@ if __name__ == "__main__":
         if need_reset and (stop or args.checkpoint_freq and global_step - last_ckpt_step >= args.checkpoint_freq):
             torch.save({"args": {**vars(args), "algo": ALGO}, "global_step": global_step, "eval_rows": eval_rows,
                         "stats": stats, "agent": {k: module.state_dict() for k, module in agent.items()},
-                        "parts": plain({k: part.state_dict() for k, part in parts.items()}),
-                        "rng": plain(rng_state(env, rngs))}, ckpt_path + ".tmp")
+                        "parts": curriculum.plain({k: part.state_dict() for k, part in parts.items()}),
+                        "rng": curriculum.plain(curriculum.rng_state(env, rngs))}, ckpt_path + ".tmp")
             os.replace(ckpt_path + ".tmp", ckpt_path)
             last_ckpt_step = global_step
             if stop:
@@ -559,9 +521,9 @@ if __name__ == "__main__":
                     f.close()
                 print(f"stopped at step {global_step}; resume with:\n  python {sys.argv[0]} --resume {ckpt_path}")
                 sys.exit(128 + stop[0])
-            state = rng_state(env, rngs)  # fresh envs, as a resumed run has (PyBullet keeps solver state across resets)
+            state = curriculum.rng_state(env, rngs)  # fresh envs, as a resumed run has (PyBullet keeps state)
             env, eval_env = make_envs(env, eval_env)
-            rng_state(env, rngs, state)
+            curriculum.rng_state(env, rngs, state)
         bar.update()
 
     wall = time.time() - start_time

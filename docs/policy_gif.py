@@ -11,7 +11,6 @@ types allow-listed, so nothing in it runs either; the videos then go to that scr
 
 import argparse
 import glob
-import importlib
 import os
 import subprocess
 import sys
@@ -36,14 +35,15 @@ def convert(ckpt, out_path):
     """Write `ckpt` (older format) in today's: the networks under "agent", the numpy state of the buffers and RNGs
     as tensors. B_hier's offered / admitted counters did not exist then: they start at 0."""
     sys.path.insert(0, ROOT)
-    plain = importlib.import_module(f"{ckpt['args']['algo']}_hier").plain  # the agent's own numpy -> tensor
+    import curriculum  # the agents' own numpy -> tensor (plain)
+
     parts = ckpt["parts"]
     if "b_hier" in parts:
         parts["b_hier"].update(offered=0, admitted=0)
     ckpt["args"].update(eval_only=False, progress_bar=False)
     ckpt["agent"] = {k: v for k, v in parts.items() if k not in PARTS}
-    ckpt["parts"] = plain({k: v for k, v in parts.items() if k in PARTS})
-    ckpt["rng"] = plain(ckpt["rng"])
+    ckpt["parts"] = curriculum.plain({k: v for k, v in parts.items() if k in PARTS})
+    ckpt["rng"] = curriculum.plain(ckpt["rng"])
     torch.save(ckpt, out_path)
     return ckpt["args"]["algo"]
 

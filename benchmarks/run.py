@@ -3,23 +3,20 @@
     python benchmarks/run.py --preset table3 --workers 2 --results runs/paper
     python benchmarks/run.py --scripts sac_hier.py --env-ids PandaSlide-v3 \\
         --configs "Baseline [HER]" "HiER+ [HER]" --seeds 1 2 3 --results runs/slide
-    python benchmarks/run.py --preset smoke --results runs/smoke --extra "--learning-starts 500"
     python benchmarks/run.py --preset table4 --results /shared/hier --print-commands > cmds.txt   # SLURM / parallel
-    python benchmarks/run.py --preset table3 --results /shared/hier --ray auto      # on a Ray cluster (docs/cluster.md)
-    python benchmarks/run.py --preset table3 --results runs/paper --export exported/table3
+    python benchmarks/run.py --preset table3 --results /shared/hier --ray auto      # on a Ray cluster
     python benchmarks/run.py --list-presets
 
-A label is the paper's name of a configuration (``Baseline [HER]``, ``HiER+ [HER] [xi=fix 0.25]``, ...; the grammar
-is in docs/reproducing.md). A run is ``<results>/<script stem>__<env id>__<config slug>__s<seed>/``, a subprocess
-with one thread; the same command skips the finished runs and those running elsewhere, and resumes the checkpointed
-ones. Ctrl-C or SIGTERM: the running runs checkpoint, exit code 130. The rules in full (run folders, config.json,
-failures, --print-commands, --dry-run, the progress line, --export): docs/reproducing.md; --ray: docs/cluster.md.
+The same command skips finished runs and resumes checkpointed ones; Ctrl-C: the runs checkpoint, exit code 130.
+Labels, run folders and the rules: docs/reproducing.md; --ray: docs/cluster.md.
 """
 
 import argparse
 import collections
 import concurrent.futures
+import contextlib
 import csv
+import ctypes
 import datetime
 import fcntl
 import glob
@@ -50,8 +47,7 @@ MAZES = ["PointMaze-Wall-v3", "PointMaze-S-v3"]
 SLIDE = ["PandaSlide-v3"]
 PAPER_BUDGET = {"total_timesteps": 500_000, "eval_freq": 10_000, "eval_episodes": 100, "seeds": list(range(1, 11))}
 
-# ----------------------------------------------------------------------------------------------------------------
-# presets
+# ----------------------------------------------------------------------------- presets
 
 ALL16 = [f"{a}{c}" for a in ("Baseline", "HiER", "ISE", "HiER+") for c in ("", " [HER]", " [PER]", " [HER & PER]")]
 FOUR = ["Baseline", "Baseline [HER]", "HiER", "HiER [HER]"]
@@ -82,8 +78,7 @@ PRESETS = {
 }
 PRESETS["smoke"].update(total_timesteps=2000, eval_freq=1000, eval_episodes=5, seeds=[1])
 
-# ----------------------------------------------------------------------------------------------------------------
-# the grid
+# ----------------------------------------------------------------------------- the grid
 
 
 @dataclass(frozen=True)
@@ -109,8 +104,7 @@ class Run:
         return "resume" if os.path.exists(self.checkpoint) else "fresh"
 
     def clear_partial(self):
-        """A fresh run's folder may hold what a start that died before its first checkpoint wrote: remove it (the
-        scripts refuse a folder that holds a run). run.lock stays: a lock file is never deleted."""
+        """Remove what a start that died before its first checkpoint wrote (run.lock stays: a lock is never deleted)."""
         for path in ["args.json", "eval.csv", "events.out.tfevents.*"]:
             for f in glob.glob(os.path.join(glob.escape(self.run_dir), path)):
                 os.remove(f)
@@ -127,20 +121,12 @@ class Run:
 
 def lock_holder(run_dir):
     """The pid (text) of the process that holds the run folder's lock (the scripts' run.lock), or None."""
-    try:
-        with open(os.path.join(run_dir, "run.lock")) as f:
-            try:
-                fcntl.flock(f, fcntl.LOCK_SH | fcntl.LOCK_NB)  # released when f closes
-            except BlockingIOError:
-                return f.read().strip() or "?"
-    except FileNotFoundError:
-        pass
+    with contextlib.suppress(FileNotFoundError), open(os.path.join(run_dir, "run.lock")) as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_SH | fcntl.LOCK_NB)  # released when f closes
+        except BlockingIOError:
+            return f.read().strip() or "?"
     return None
-
-
-def run_name(script, env_id, config, seed):
-    stem = os.path.splitext(os.path.basename(script))[0]
-    return f"{stem}__{re.sub(r'[^A-Za-z0-9._-]', '-', env_id)}__{config.slug}__s{seed}"
 
 
 def expand(grid, results, python=sys.executable, script_dir=ROOT, checkpoint_freq=None, extra=()):
@@ -161,7 +147,8 @@ def expand(grid, results, python=sys.executable, script_dir=ROOT, checkpoint_fre
     axes = [dict.fromkeys(grid[k]) for k in ("seeds", "scripts", "env_ids")] + [parsed.values()]
     for seed, script, env_id, cfg in itertools.product(*axes):
         script = os.path.abspath(os.path.join(script_dir, script))
-        name = run_name(script, env_id, cfg, seed)
+        stem = os.path.splitext(os.path.basename(script))[0]
+        name = f"{stem}__{re.sub(r'[^A-Za-z0-9._-]', '-', env_id)}__{cfg.slug}__s{seed}"
         cmd = [python, script, "--env-id", env_id, "--seed", str(seed), *budget, *cfg.flags]
         cmd += [*checkpoint, "--runs-dir", results, "--run-name", name, "--threads", "1", *extra]
         runs.append(Run(script, env_id, cfg, seed, name, os.path.join(results, name), tuple(cmd)))
@@ -169,8 +156,7 @@ def expand(grid, results, python=sys.executable, script_dir=ROOT, checkpoint_fre
 
 
 def script_commit(script):
-    """The git commit of the script's checkout, with " (modified)" when the script or the modules it imports differ
-    from it; None outside git."""
+    """The git commit of the script's checkout (+ " (modified)" if it or its modules differ); None outside git."""
     where = {"cwd": os.path.dirname(script), "capture_output": True, "text": True}
     head = subprocess.run(["git", "rev-parse", "HEAD"], **where)
     if head.returncode != 0:
@@ -182,16 +168,13 @@ def script_commit(script):
 
 def read_json(path):
     """The JSON object in the file, or {} when it is missing or unreadable."""
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return {}
+    with contextlib.suppress(OSError, ValueError), open(path) as f:
+        return json.load(f)
+    return {}
 
 
 def write_config(run):
-    """config.json: what the report needs to name the run, and the commits of its script, one per code that ran a
-    part of it (written before every launch: a run resumed by other code lists both)."""
+    """config.json: what the report needs to name the run, and the commit of each code that ran a part of it."""
     os.makedirs(run.run_dir, exist_ok=True)
     path = os.path.join(run.run_dir, "config.json")
     commits = read_json(path).get("commits", [])
@@ -205,41 +188,23 @@ def write_config(run):
     os.replace(path + ".tmp", path)
 
 
-def warn_if_changed(run):
-    """Warn when the run folder holds a run made with another command (budget, --extra) than this one."""
-    old = read_json(os.path.join(run.run_dir, "config.json")).get("command")
-    if old is not None and old[2:] != list(run.command[2:]):
-        why = "its state is used as it is: use another --results folder for another budget"
-        print(f"warning: {run.name} was set up with another command (see its config.json); {why}", file=sys.stderr)
-
-
-def child_env():
-    return dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", PYTHONUNBUFFERED="1")
-
-
 def log_tail(path, lines=20):
-    try:
-        with open(path, errors="replace") as f:
-            return "".join(f.readlines()[-lines:])
-    except OSError:
-        return "(no stdout.log)\n"
+    with contextlib.suppress(OSError), open(path, errors="replace") as f:
+        return "".join(f.readlines()[-lines:])
+    return "(no stdout.log)\n"
 
 
 def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-# ----------------------------------------------------------------------------------------------------------------
-# dispatch: one function runs a run (execute) in a thread of this runner or in a Ray task; one loop (run_pool)
+# ----------------------------------------------------------------------------- dispatch: threads or Ray tasks
 
 
 def execute(run, term_timeout, stopping=None, killing=None, probe=None, lock_wait=0.0, preexec_fn=None):
-    """One run, from its start to its end, where it executes: a thread of the local pool, or a Ray task on its
-    node. Its state is read from its folder now, so a Ray task retried after its worker or node died resumes from
-    the checkpoint the first try left (waiting up to lock_wait s for that try's script to let go of the lock).
-    Returns ("exit", rc), ("elsewhere", pid), ("error", why) or ("unseen", node). When the event `stopping` is set,
-    or on ray.cancel (KeyboardInterrupt here), the script gets SIGTERM, then SIGKILL after term_timeout s (or
-    when the event `killing` is set)."""
+    """One run, in a thread of the local pool or a Ray task; its state is read from its folder now (a retried Ray
+    task resumes). Returns ("exit", rc), ("elsewhere", pid), ("error", why) or ("unseen", node). On `stopping` or
+    ray.cancel the script gets SIGTERM, then SIGKILL after term_timeout s or on `killing`."""
     if probe is not None and not probe_visible(probe):
         return ("unseen", socket.gethostname())
     deadline = time.time() + lock_wait
@@ -256,23 +221,20 @@ def execute(run, term_timeout, stopping=None, killing=None, probe=None, lock_wai
             log.flush()
         io = {"stdout": log, "stderr": subprocess.STDOUT, "stdin": subprocess.DEVNULL, "preexec_fn": preexec_fn}
         try:  # own session: a terminal Ctrl-C reaches the runner only, which then stops the runs
-            proc = subprocess.Popen(run.argv(state), env=child_env(), start_new_session=True, **io)
+            env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+            proc = subprocess.Popen(run.argv(state), env=env, start_new_session=True, **io)
         except OSError as e:
             log.write(f"cannot start: {e}\n")
             return ("error", f"cannot start: {e}")
-        try:
+        with contextlib.suppress(KeyboardInterrupt):  # ray.cancel
             while proc.poll() is None and not (stopping and stopping.is_set()):
                 time.sleep(0.2)
-        except KeyboardInterrupt:
-            pass
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)  # the scripts checkpoint and exit
         deadline = time.time() + term_timeout
         while proc.poll() is None and time.time() < deadline and not (killing and killing.is_set()):
-            try:
+            with contextlib.suppress(KeyboardInterrupt):  # ray.cancel again: the script still gets its term_timeout s
                 time.sleep(0.05)
-            except KeyboardInterrupt:  # ray.cancel again: the script still gets its term_timeout s
-                pass
         if proc.poll() is None:
             proc.kill()
             proc.wait()
@@ -311,19 +273,15 @@ class LocalBackend:
 def die_with_parent():
     """In a child: get SIGKILL when the parent dies (Linux), so a dead Ray worker takes its run's script along."""
     if sys.platform.startswith("linux"):
-        import ctypes
-
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
 
 
 def probe_visible(probe):
     """On a node: does it see the probe file (path, token) that the driver wrote into the results folder?"""
     path, token = probe
-    try:
-        with open(path) as f:
-            return f.read() == token
-    except OSError:
-        return False
+    with contextlib.suppress(OSError), open(path) as f:
+        return f.read() == token
+    return False
 
 
 def probe_task(probe):
@@ -335,8 +293,7 @@ class Unseen(Exception):
 
 
 class RayBackend:
-    """Each run a Ray task needing one CPU, as many in flight as the cluster has CPUs; a task whose worker or node
-    dies is retried `retries` times (a script's non-zero exit is an outcome, not retried)."""
+    """Each run a Ray task needing one CPU; a task whose worker or node dies is retried `retries` times."""
 
     def __init__(self, address, results, retries, term_timeout, workers=None):
         import ray
@@ -386,23 +343,18 @@ class RayBackend:
         refs = [ref for future, ref in self.refs.items() if not future.done()]
         for ref in refs:
             self.ray.cancel(ref)
-        try:
+        with contextlib.suppress(KeyboardInterrupt):
             refs = self.ray.wait(refs, num_returns=len(refs), timeout=self.term_timeout + 10)[1]
-        except KeyboardInterrupt:
-            pass
         for ref in refs:
             self.ray.cancel(ref, force=True)
 
     def close(self):
-        try:
+        with contextlib.suppress(OSError):
             os.remove(self.probe[0])
-        except OSError:
-            pass
         self.ray.shutdown()
 
 
-# ----------------------------------------------------------------------------------------------------------------
-# progress
+# ----------------------------------------------------------------------------- progress
 
 
 def total_steps(run):
@@ -413,18 +365,15 @@ def steps_done(run):
     """Env steps a run has done: all when it finished, else the last global_step= its stdout.log printed."""
     if os.path.exists(os.path.join(run.run_dir, "summary.json")):
         return total_steps(run)
-    try:
-        with open(os.path.join(run.run_dir, "stdout.log"), "rb") as f:
-            f.seek(max(0, f.seek(0, os.SEEK_END) - 8192))
-            steps = re.findall(rb"global_step=(\d+)", f.read())
-    except OSError:
-        return 0
+    steps = []
+    with contextlib.suppress(OSError), open(os.path.join(run.run_dir, "stdout.log"), "rb") as f:
+        f.seek(max(0, f.seek(0, os.SEEK_END) - 8192))
+        steps = re.findall(rb"global_step=(\d+)", f.read())
     return min(int(steps[-1]), total_steps(run)) if steps else 0
 
 
 class Progress:
-    """The grid's line: runs finished / running / left / failed, env steps done of the runs to do, steps/s measured
-    since the start, ETA. On a terminal it is redrawn in place every second, else printed every `every` seconds."""
+    """The grid's progress line (docs/cluster.md#progress): redrawn every second on a terminal, else every `every` s."""
 
     def __init__(self, runs, out, every=60.0):
         self.runs = runs
@@ -454,11 +403,9 @@ class Progress:
         print("\r\033[K" * self.tty + text, end=end, file=self.out, flush=True)
 
 
-def run_pool(runs, backend, term_timeout=120.0, poll=0.05, out=None, progress_every=60.0):
-    """Run the runs on the backend (a LocalBackend, a RayBackend, or a number: that many local workers); returns
-    (failed [(Run, why)], elsewhere [Run], interrupted). A run that another process started since the plan was made
-    is skipped as running elsewhere. Raises Unseen (after stopping the runs) for a node that does not see the
-    results folder."""
+def run_pool(runs, backend, term_timeout=120.0, out=None, progress_every=60.0):
+    """Run the runs on the backend (a LocalBackend, a RayBackend, or a number of local workers); returns (failed
+    [(Run, why)], elsewhere [Run], interrupted). Raises Unseen for a node that does not see the results folder."""
     out = out or sys.stdout
     backend = LocalBackend(backend, term_timeout) if isinstance(backend, int) else backend
     pending = list(runs)
@@ -475,7 +422,7 @@ def run_pool(runs, backend, term_timeout=120.0, poll=0.05, out=None, progress_ev
             while pending and len(running) < backend.capacity():
                 run = pending.pop(0)
                 running[backend.submit(run)] = (run, time.time())
-            time.sleep(poll)
+            time.sleep(0.05)
             for future in [f for f in running if f.done()]:
                 run, t0 = running.pop(future)
                 try:
@@ -516,8 +463,7 @@ def run_pool(runs, backend, term_timeout=120.0, poll=0.05, out=None, progress_ev
         signal.signal(signal.SIGINT, old_int)
 
 
-# ----------------------------------------------------------------------------------------------------------------
-# command line
+# ----------------------------------------------------------------------------- command line
 
 
 def _count(text):
@@ -577,16 +523,14 @@ def grid_from_args(args):
     return expand(grid, args.results, args.python, args.script_dir, args.checkpoint_freq, extra)
 
 
-def list_presets(out=None):
-    out = out or sys.stdout
+def list_presets():
     for name, pre in PRESETS.items():
-        n = len(pre["scripts"]) * len(pre["env_ids"]) * len({parse_config(c).slug for c in pre["configs"]})
-        n *= len(pre["seeds"])
+        n = len(expand(pre, "."))
         grid = f"{len(pre['scripts'])} script(s) x {len(pre['env_ids'])} env(s) x {len(pre['configs'])} configs"
         grid += f" x {len(pre['seeds'])} seed(s), {pre['total_timesteps']} steps"
-        print(f"{name:9s} {n:4d} runs  {grid}: {pre['description']}", file=out)
+        print(f"{name:9s} {n:4d} runs  {grid}: {pre['description']}")
         for c in pre["configs"]:
-            print(f"{'':15s}{c!r:44s} {' '.join(parse_config(c).flags)}", file=out)
+            print(f"{'':15s}{c!r:44s} {' '.join(parse_config(c).flags)}")
 
 
 def ray_backend(args):
@@ -614,12 +558,9 @@ def machine_free(value, results, dest):
     return value
 
 
-def export(runs, results, script_dir, dest, out=None):
-    """--export: copy what describes each run whose folder exists (EXPORTED: no checkpoint, log, events or lock)
-    into dest/<run name>/, atomically, with machine-free paths: in config.json's command the interpreter is
-    "python", the script is relative to script_dir and the results folder is dest (as given); so is args.json's
-    runs_dir. One line per run exported."""
-    out = out or sys.stdout
+def export(runs, results, script_dir, dest):
+    """--export: copy the EXPORTED files of each run whose folder exists into dest/<run name>/, atomically, with
+    machine-free paths (docs/reproducing.md#the-runners-rules); one line per run."""
     results = os.path.abspath(results)
     exported = [run for run in runs if os.path.isdir(run.run_dir)]
     for run in exported:
@@ -636,14 +577,12 @@ def export(runs, results, script_dir, dest, out=None):
                 with open(tmp, "w") as f:
                     json.dump(machine_free(data, results, dest), f, indent=2, allow_nan=False)
             os.replace(tmp, os.path.join(dest, run.name, name))
-        try:
-            with open(os.path.join(run.run_dir, "eval.csv")) as f:
-                step = list(csv.reader(f))[-1][0]
-        except (OSError, IndexError):
-            step = "none"
+        step = "none"
+        with contextlib.suppress(OSError, IndexError), open(os.path.join(run.run_dir, "eval.csv")) as f:
+            step = list(csv.reader(f))[-1][0]
         state = "finished" if os.path.exists(os.path.join(run.run_dir, "summary.json")) else "under way"
-        print(f"exported {run.name}: last evaluation at global_step {step}, {state}", file=out)
-    print(f"{len(exported)} of {len(runs)} runs exported to {dest}", file=out)
+        print(f"exported {run.name}: last evaluation at global_step {step}, {state}")
+    print(f"{len(exported)} of {len(runs)} runs exported to {dest}")
 
 
 def main(argv=None):
@@ -659,8 +598,11 @@ def main(argv=None):
         export(runs, args.results, args.script_dir, args.export)
         return 0
     states = {run: run.state() for run in runs}
-    for run in runs:
-        warn_if_changed(run)
+    for run in runs:  # a run folder made with another command (budget, --extra) than this one
+        old = read_json(os.path.join(run.run_dir, "config.json")).get("command")
+        if old is not None and old[2:] != list(run.command[2:]):
+            why = "its state is used as it is: use another --results folder for another budget"
+            print(f"warning: {run.name} was set up with another command (see its config.json); {why}", file=sys.stderr)
     todo = [run for run in runs if states[run] in ("resume", "fresh")]
     if args.print_commands:
         for run in todo:

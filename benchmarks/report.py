@@ -39,7 +39,6 @@ SIDE_SCORES = {"best": "best success", "auc": "mean success over the evaluations
 PAPER = pd.read_csv(os.path.join(HERE, "paper_results.csv"), comment="#")
 PAPER_STEPS, PAPER_SEEDS = 500_000, 10
 F3 = "{:.3f}".format
-RANKS = {"Our rank": "our_rank", "Paper rank": "paper_rank"}  # the columns of the paper comparison's ranks
 
 
 class ReportError(Exception):
@@ -50,8 +49,7 @@ class ReportError(Exception):
 
 
 def load_runs(roots, need="args.json"):
-    """(evals, notes): one row per evaluation of every run, a folder below ``roots`` with eval.csv and ``need``
-    (args.json: our runs; config.json: any code's); incomplete rows (a run writing) are dropped."""
+    """(evals, notes): a row per complete evaluation of each folder below ``roots`` with eval.csv and ``need``."""
     for root in [r for r in roots if not os.path.isdir(r)]:
         raise ReportError(f"results directory does not exist: {root}")
     found = {os.path.normpath(d) for root in roots for d, _, files in os.walk(root) if {"eval.csv", need} <= set(files)}
@@ -94,8 +92,8 @@ def per_run(evals):
 
 
 def at_matched_budget(evals, by):
-    """The evaluations up to the largest step that a run of every ``by`` group reached, without the runs short
-    of it; that step; those runs."""
+    """The evaluations up to the largest step a run of every ``by`` group reached, less the runs short of it; that
+    step; those runs."""
     last = evals.groupby("run").global_step.max()
     budget = int(evals.groupby(by).global_step.max().min())
     short = sorted(last.index[last < budget])
@@ -119,8 +117,7 @@ def seeded_global_rng(seed):
 
 
 def intervals(scores, func, reps, seed):
-    """{key: (3 x k) array: point, CI low, CI high of func(scores[key])}: rliable's 95% percentile stratified
-    bootstrap, one seeded call per key (results do not depend on the other keys)."""
+    """{key: (3 x k) array: point, CI low, CI high of func(scores[key])}, one seeded rliable bootstrap per key."""
     out = {}
     for key, x in scores.items():
         with seeded_global_rng(seed):
@@ -166,8 +163,7 @@ def score_matrix(runs, metric, envs):
 
 
 def learning_curve(evals, grid, reps, seed):
-    """Mean success of the runs on ``grid``, 95% bootstrap CIs (rliable; columns with the same runs resampled
-    together). A run is interpolated between its evaluations and counts only inside them (no extrapolation)."""
+    """Mean success of the runs on ``grid`` with 95% bootstrap CIs; a run counts only between its evaluations."""
     mat = np.full((evals.run.nunique(), grid.size), np.nan)
     for i, (_, ev) in enumerate(evals.groupby("run")):
         inside = (grid >= ev.global_step.min()) & (grid <= ev.global_step.max())
@@ -205,8 +201,7 @@ def _span(values, fmt=str):
 
 
 def paper_comparison(table, env, metric, budget=None):
-    """Our IQMs of one env (a score_table) next to the paper's: ranks and the order of every pair of configs
-    that both we and the paper have, per base agent (the paper's tables rank SAC, TD3 and DDPG apart)."""
+    """Our IQMs of one env (a score_table) next to the paper's: ranks and pairwise orders, per base agent."""
     paper = PAPER[PAPER.task == env].set_index("config")
     rows = table[["n_runs", "budget", "iqm", "iqm_lo", "iqm_hi"]].copy()
     rows["paper_iqm"], rows["paper_table"] = paper.iqm.reindex(rows.index), paper.table.reindex(rows.index)
@@ -251,17 +246,6 @@ def paper_comparison(table, env, metric, budget=None):
 # ----------------------------------------------------------------------------- the summary
 
 
-def _unfinished(runs):
-    """Notes on the runs of one env without summary.json or with fewer evaluations than the longest of their config."""
-    notes = []
-    for r, n in zip(runs.itertuples(), runs.groupby("config").n_evals.transform("max")):
-        why = [w for w, bad in (("no summary.json", not r.finished), (f"{r.n_evals}/{n} evaluations", r.n_evals < n))
-               if bad]
-        if why:
-            notes.append(f"{r.env_id} / {r.config} seed {r.seed}: unfinished ({', '.join(why)}) - `{r.run}`")
-    return notes
-
-
 def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=()):
     """Every table of the report (DataFrames inside; write_json() writes it as JSON)."""
     if metric not in ("best", "last") or reps < 1 or evals.empty:
@@ -274,7 +258,11 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         tables[env] = score_table(er, metric, reps, seed)
         dup = er[er.seed.notna() & er.duplicated(["config", "seed"], keep=False)]
         notes += [f"{env} / {c}: duplicate seeds {sorted(set(g.seed.astype(int)))}" for c, g in dup.groupby("config")]
-        notes += _unfinished(er)
+        for r, n in zip(er.itertuples(), er.groupby("config").n_evals.transform("max")):  # n: its config's longest
+            why = {"no summary.json": not r.finished, f"{r.n_evals}/{n} evaluations": r.n_evals < n}
+            if any(why.values()):
+                why = ", ".join(w for w, bad in why.items() if bad)
+                notes.append(f"{r.env_id} / {r.config} seed {r.seed}: unfinished ({why}) - `{r.run}`")
         cut, budget, short = at_matched_budget(ev, "config")
         table = tables[env]
         if (er.last_step != budget).any():
@@ -334,8 +322,7 @@ def _legend(ax, n):
 
 
 def plot_curves(evals, by, order, title, path, reps, seed):
-    """Learning curves of the evals of each ``by`` value (in ``order``) with 95% CIs on one grid (rliable's
-    sample-efficiency plot)."""
+    """Learning curves of the evals of each ``by`` value (in ``order``) with 95% CIs, on one grid."""
     groups = dict(tuple(evals.groupby(by)))
     groups = {k: groups[k] for k in order if k in groups}
     grid = curve_grid(evals)
@@ -477,7 +464,8 @@ def render_markdown(summary, image_prefix=None, level=2):
         cols = {"Config": r.index, "Seeds": r.n_runs, "Budget": r.budget.map("{:,}".format)}
         cols.update({f"IQM ({what}) [95% CI]": _est(r, "iqm"), "Paper IQM (best, 5e5 steps)": paper})
         cols["Paper inside our CI"] = list(map(_inside, r.paper_inside_ci, r.n_runs))
-        cols.update({k: r[c].map("{:.0f}".format).replace("nan", "-") for k, c in RANKS.items()})
+        for name, c in (("Our rank", "our_rank"), ("Paper rank", "paper_rank")):
+            cols[name] = r[c].map("{:.0f}".format).replace("nan", "-")
         out += [*md_table(pd.DataFrame(cols)), "", pc["sentence"], "", pc["caveat"]]
     if summary["notes"]:
         out += ["", f"{h} Notes", "", *[f"- {n}" for n in summary["notes"]]]
@@ -502,9 +490,8 @@ def replace_between_markers(text, block, start=START_MARKER, end=END_MARKER):
 
 
 def readme_targets(paths, blocks):
-    """{block: the files of ``paths`` holding its markers} for each block of ``blocks`` (names of BLOCKS). Raises
-    ReportError, before any work, for a missing file, a file with no markers, malformed markers, and a block that
-    no file has markers for."""
+    """{block: the files of ``paths`` holding its markers} for each of ``blocks``; ReportError for a missing file,
+    one with no or malformed markers, and a block that no file has markers for."""
     held = {b: [] for b in BLOCKS}
     for path in paths:
         if not os.path.isfile(path):
@@ -560,8 +547,7 @@ def write_json(path, obj):
 
 def side_by_side(sources, reps, seed):
     """The runs of several code bases (``sources``: [(name, folder)], the first the reference) per (env, config),
-    at their matched budget (the largest step that a run of every source reached; shorter runs left out): IQM of
-    each run's best success and of its mean success (AUC) with 95% CIs; "agrees": both CIs overlap the reference's."""
+    at their matched budget: IQMs of best success and AUC; "agrees": both CIs overlap the reference's."""
     names = [name for name, _ in sources]
     evals = pd.concat([load_runs([root], need="config.json")[0].assign(source=name) for name, root in sources])
     entries = []
@@ -578,8 +564,7 @@ def side_by_side(sources, reps, seed):
         ref = rows.get(names[0])
         for name, row in rows.items():
             row["agrees"] = None if ref is None or name == names[0] else all(_overlap(row, ref, k) for k in SIDE_SCORES)
-        entry = {"env_id": env, "config": config, "budget": budget, "rows": rows, "left_out": left_out}
-        entries.append({**entry, "evals": cut})
+        entries.append(dict(env_id=env, config=config, budget=budget, rows=rows, left_out=left_out, evals=cut))
     return {"sources": names, "entries": entries}
 
 

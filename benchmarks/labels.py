@@ -113,15 +113,14 @@ def parse_config(label):
     if m.group(1).lower() not in ALGORITHMS:
         raise ValueError(f"config {label!r}: unknown algorithm {m.group(1)!r} (one of Baseline, HiER, ISE, HiER+)")
     algorithm, hier, ise = ALGORITHMS[m.group(1).lower()]
-    comps, options, seen_components = set(), {}, False
+    comps, options = set(), {}
     for body in re.findall(r"\[([^\[\]]*)\]", m.group(2)):
         items = [x.strip() for x in re.split(r"[&,]", body)]
         if not any(items):
             raise ValueError(f"config {label!r}: empty brackets")
         if "=" not in body:  # a components bracket
-            if seen_components:
+            if comps:  # a components bracket was read, with at least one component
                 raise ValueError(f"config {label!r}: name the components in one bracket, e.g. [HER & PER]")
-            seen_components = True
             for item in items:
                 if item.upper() not in COMPONENTS or item.upper() in comps:
                     raise ValueError(f"config {label!r}: bad component {item!r} (HER and/or PER, each once)")

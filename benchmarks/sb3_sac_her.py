@@ -2,9 +2,7 @@
 
     python benchmarks/sb3_sac_her.py --env-id PandaSlide-v3 --total-timesteps 3000 --log-freq 250 --threads 1
 
-3x256 MLPs, Adam lr 1e-3, gamma 0.95, tau 0.005, batch 256, fixed alpha 0.1, 1000 random steps first, then 50
-updates every 50 env steps, HER "final" with k = 4. Prints ``global_step=N SPS=S`` every --log-freq env steps, as
-the scripts do.
+The hyperparameters are the dicts below. Prints ``global_step=N SPS=S`` every --log-freq env steps, as the scripts do.
 """
 
 import argparse

@@ -46,6 +46,7 @@ FETCH = ["FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4"]
 MAZES = ["PointMaze-Wall-v3", "PointMaze-S-v3"]
 SLIDE = ["PandaSlide-v3"]
 PAPER_BUDGET = {"total_timesteps": 500_000, "eval_freq": 10_000, "eval_episodes": 100, "seeds": list(range(1, 11))}
+EXPORTED = ("eval.csv", "args.json", "config.json", "summary.json")  # --export: no checkpoint, log, events or lock
 
 # ----------------------------------------------------------------------------- presets
 
@@ -542,9 +543,6 @@ def ray_backend(args):
         sys.exit("error: --ray needs the ray package: pip install -r benchmarks/requirements.txt")
     except (ConnectionError, RuntimeError, ValueError) as e:
         sys.exit(f"error: --ray {args.ray}: cannot connect ({type(e).__name__}: {e})")
-
-
-EXPORTED = ("eval.csv", "args.json", "config.json", "summary.json")
 
 
 def machine_free(value, results, dest):

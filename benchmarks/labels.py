@@ -6,12 +6,8 @@ parsed into its canonical Config and the scripts' flags. The grammar: docs/repro
 import re
 from dataclasses import dataclass
 
-ALGORITHMS = {
-    "baseline": ("Baseline", False, False),
-    "hier": ("HiER", True, False),
-    "ise": ("ISE", False, True),
-    "hier+": ("HiER+", True, True),
-}  # name -> (canonical, hier, ise)
+# canonical name: (hier, ise), in the paper's table order
+ALGORITHMS = {"Baseline": (False, False), "HiER": (True, False), "ISE": (False, True), "HiER+": (True, True)}
 AGENTS = ("sac", "td3", "ddpg")  # report order; SAC labels carry no prefix
 COMPONENTS = ("HER", "PER")
 LAMBDA_MODES = ("fix", "predefined", "ama")
@@ -46,11 +42,11 @@ class Config:
 
     @property
     def hier(self):
-        return ALGORITHMS[self.algorithm.lower()][1]
+        return ALGORITHMS[self.algorithm][0]
 
     @property
     def ise(self):
-        return ALGORITHMS[self.algorithm.lower()][2]
+        return ALGORITHMS[self.algorithm][1]
 
     @property
     def components(self):
@@ -110,9 +106,10 @@ def parse_config(label):
     m = re.fullmatch(r"\s*([A-Za-z]+\+?)\s*((?:\[[^\[\]]*\]\s*)*)", label)
     if not m:
         raise ValueError(f"config {label!r}: expected 'ALGORITHM [COMPONENTS] [key=value, ...]'")
-    if m.group(1).lower() not in ALGORITHMS:
-        raise ValueError(f"config {label!r}: unknown algorithm {m.group(1)!r} (one of Baseline, HiER, ISE, HiER+)")
-    algorithm, hier, ise = ALGORITHMS[m.group(1).lower()]
+    algorithm = {name.lower(): name for name in ALGORITHMS}.get(m.group(1).lower())
+    if algorithm is None:
+        raise ValueError(f"config {label!r}: unknown algorithm {m.group(1)!r} (one of {', '.join(ALGORITHMS)})")
+    hier, ise = ALGORITHMS[algorithm]
     comps, options = set(), {}
     for body in re.findall(r"\[([^\[\]]*)\]", m.group(2)):
         items = [x.strip() for x in re.split(r"[&,]", body)]
@@ -174,7 +171,7 @@ def run_label(args):
     label = str(args.get("config") or "").strip()
     if not label:
         ise = str(args.get("ise")).strip().lower() not in ("", "none", "false", "off", "no", "0")
-        name = next(n for n, h, i in ALGORITHMS.values() if (h, i) == (_on(args.get("hier")), ise))
+        name = next(n for n, (h, i) in ALGORITHMS.items() if (h, i) == (_on(args.get("hier")), ise))
         label = Config(name, _on(args.get("her")), _on(args.get("per"))).label
     if algo != "sac" and not label.upper().startswith(algo.upper() + " "):
         label = f"{algo.upper()} {label}"
@@ -196,7 +193,7 @@ def sort_key(label):
     agent, cfg = split_label(label)
     if cfg is None:
         return (AGENTS.index(agent), 9, 9, label)
-    return (AGENTS.index(agent), list(ALGORITHMS).index(cfg.algorithm.lower()), cfg.her + 2 * cfg.per, label)
+    return (AGENTS.index(agent), list(ALGORITHMS).index(cfg.algorithm), cfg.her + 2 * cfg.per, label)
 
 
 def default_pairs(labels):

@@ -92,8 +92,7 @@ def per_run(evals):
 
 
 def at_matched_budget(evals, by):
-    """The evaluations up to the largest step a run of every ``by`` group reached, less the runs short of it; that
-    step; those runs."""
+    """Evaluations up to the largest step a run of each ``by`` group reached, less shorter runs; the step; those."""
     last = evals.groupby("run").global_step.max()
     budget = int(evals.groupby(by).global_step.max().min())
     short = sorted(last.index[last < budget])
@@ -490,8 +489,7 @@ def replace_between_markers(text, block, start=START_MARKER, end=END_MARKER):
 
 
 def readme_targets(paths, blocks):
-    """{block: the files of ``paths`` holding its markers} for each of ``blocks``; ReportError for a missing file,
-    one with no or malformed markers, and a block that no file has markers for."""
+    """{block: the files of ``paths`` holding its markers} for each of ``blocks``, or ReportError before any work."""
     held = {b: [] for b in BLOCKS}
     for path in paths:
         if not os.path.isfile(path):
@@ -546,8 +544,7 @@ def write_json(path, obj):
 
 
 def side_by_side(sources, reps, seed):
-    """The runs of several code bases (``sources``: [(name, folder)], the first the reference) per (env, config),
-    at their matched budget: IQMs of best success and AUC; "agrees": both CIs overlap the reference's."""
+    """Per (env, config) at matched budget, the IQMs of ``sources`` ([(name, folder)]) and whether they agree."""
     names = [name for name, _ in sources]
     evals = pd.concat([load_runs([root], need="config.json")[0].assign(source=name) for name, root in sources])
     entries = []

@@ -405,8 +405,7 @@ class Progress:
 
 
 def run_pool(runs, backend, term_timeout=120.0, out=None, progress_every=60.0):
-    """Run the runs on the backend (a LocalBackend, a RayBackend, or a number of local workers); returns (failed
-    [(Run, why)], elsewhere [Run], interrupted). Raises Unseen for a node that does not see the results folder."""
+    """Run the runs on a backend (or N local workers): (failed [(Run, why)], elsewhere, interrupted); or Unseen."""
     out = out or sys.stdout
     backend = LocalBackend(backend, term_timeout) if isinstance(backend, int) else backend
     pending = list(runs)
@@ -557,8 +556,7 @@ def machine_free(value, results, dest):
 
 
 def export(runs, results, script_dir, dest):
-    """--export: copy the EXPORTED files of each run whose folder exists into dest/<run name>/, atomically, with
-    machine-free paths (docs/reproducing.md#the-runners-rules); one line per run."""
+    """--export: each existing run's EXPORTED files into dest/<run name>/, with machine-free paths; a line per run."""
     results = os.path.abspath(results)
     exported = [run for run in runs if os.path.isdir(run.run_dir)]
     for run in exported:

@@ -37,8 +37,7 @@ def command(name, steps, threads, runs_dir):
 
 
 def run(name, steps, mode, profile=None):
-    """Steps/s of ``name`` once learning has started, summed over the runs at once of ``mode`` (under cProfile into
-    ``profile`` if given: one run)."""
+    """Steps/s of ``name`` once learning has started, summed over the runs of ``mode`` (one run if ``profile``)."""
     copies, threads = (1, MODES[mode][1]) if profile else MODES[mode]
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads), PYTHONUNBUFFERED="1")
     profiler = ["-m", "cProfile", "-o", profile] if profile else []

@@ -197,8 +197,16 @@ def sort_key(label):
 
 
 def default_pairs(labels):
-    """Every non-Baseline config vs each Baseline config of the same agent and components."""
+    """Every non-Baseline config vs each Baseline config of the same agent and components; then every config with
+    options vs the same config without them (an ablation vs its reference, e.g. "HiER [HER] [hier-include-eval=false]"
+    vs "HiER [HER]")."""
     parsed = {lbl: split_label(lbl) for lbl in labels}
     family = {lbl: (agent, cfg.her, cfg.per) for lbl, (agent, cfg) in parsed.items() if cfg}
     base = [lbl for lbl in family if parsed[lbl][1].algorithm == "Baseline"]
-    return [(x, y) for x in family if x not in base for y in base if family[y] == family[x]]
+    pairs = [(x, y) for x in family if x not in base for y in base if family[y] == family[x]]
+    plain = {(*family[lbl], parsed[lbl][1].algorithm): lbl for lbl in family if not parsed[lbl][1].options}
+    for lbl in family:
+        reference = plain.get((*family[lbl], parsed[lbl][1].algorithm))
+        if parsed[lbl][1].options and reference:
+            pairs.append((lbl, reference))
+    return pairs

@@ -179,6 +179,25 @@ def test_grouping_across_seeds_and_envs(tmp_path):
     assert (p["x"], p["y"], p["envs"], p["p"]) == ("HiER [HER]", "Baseline [HER]", ["PandaPush-v3", "PandaSlide-v3"], 1)
 
 
+def test_default_pairs_set_an_ablation_against_its_reference(tmp_path):
+    # issue 21's ablation: HiER [HER] without the evaluation episodes in B_hier, next to HiER [HER] and Baseline [HER]
+    write_seeds(tmp_path, "base", [0.1, 0.2, 0.3])
+    write_seeds(tmp_path, "hier", [0.6, 0.7, 0.8], hier=True)
+    ablation = "HiER [HER] [hier-include-eval=false]"
+    write_seeds(tmp_path, "ablation", [0.2, 0.3, 0.65], hier=True, config=ablation)
+    write_seeds(tmp_path, "control", [0.5, 0.6], hier=True, ise="control", config="ISE [HER] [ise=control]")
+    s = summarize(tmp_path)
+    poi = {(p["x"], p["y"]): p for p in s["probability_of_improvement"]}
+    control = ("ISE [HER] [ise=control]", "Baseline [HER]")  # no plain ISE [HER] ran: no pair with it
+    hier = ("HiER [HER]", "Baseline [HER]")
+    assert list(poi) == [hier, (ablation, "Baseline [HER]"), control, (ablation, "HiER [HER]")]
+    assert poi[(ablation, "HiER [HER]")]["p"] == pytest.approx(1 / 9)  # only 0.65 > 0.6, of 3 x 3 pairs
+    assert poi[(ablation, "Baseline [HER]")]["p"] == pytest.approx(7 / 9)  # 6 wins and 2 ties (a half each) of 9
+    assert report.labels.default_pairs(["ISE [HER]", "ISE [HER] [ise=control]", "TD3 HiER+ [xi=prioritized]"]) == [
+        ("ISE [HER] [ise=control]", "ISE [HER]")
+    ]
+
+
 def test_aggregate_median_is_median_of_env_means_and_unequal_counts(tmp_path):
     for env, vals in (("A-v0", [0.1, 0.3]), ("B-v0", [0.5, 0.5]), ("C-v0", [0.9, 1.0, 0.0])):
         write_seeds(tmp_path, env, vals, env_id=env)

@@ -277,7 +277,8 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         cr = runs[runs.config == c]
         cenvs = sorted(cr.env_id.unique())
         scores[c], n = score_matrix(cr, metric, cenvs)
-        aggregate[c] = {"envs": cenvs, "n_envs": len(cenvs), "runs_per_env": n, "last_success": cr["last"].mean()}
+        last = score_matrix(cr, "last", cenvs)[0].mean()  # over the runs the scores use
+        aggregate[c] = {"envs": cenvs, "n_envs": len(cenvs), "runs_per_env": n, "last_success": last}
         if (cr.groupby("env_id").size() != n).any():
             notes.append(f"aggregate / {c}: unequal run counts across envs, the first {n} runs (by seed) of each are"
                          " used")

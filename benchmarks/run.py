@@ -575,7 +575,7 @@ def export(runs, results, script_dir, dest):
             os.replace(tmp, os.path.join(dest, run.name, name))
         step = "none"
         with contextlib.suppress(OSError, IndexError), open(os.path.join(run.run_dir, "eval.csv")) as f:
-            step = list(csv.reader(f))[-1][0]
+            step = list(csv.reader(f))[1:][-1][0]  # the header is no evaluation
         state = "finished" if os.path.exists(os.path.join(run.run_dir, "summary.json")) else "under way"
         print(f"exported {run.name}: last evaluation at global_step {step}, {state}")
     print(f"{len(exported)} of {len(runs)} runs exported to {dest}")

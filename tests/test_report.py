@@ -207,6 +207,7 @@ def test_aggregate_median_is_median_of_env_means_and_unequal_counts(tmp_path):
     assert a["median"] == pytest.approx(0.5)  # env means 0.2, 0.5, 0.95
     assert a["mean"] == pytest.approx(np.mean([0.2, 0.5, 0.95]))
     assert a["og"] == pytest.approx(1 - np.mean([0.1, 0.3, 0.5, 0.5, 0.9, 1.0]))
+    assert a["last_success"] == pytest.approx(np.mean([0.05, 0.15, 0.25, 0.25, 0.45, 0.5]))  # the same 6 runs
     assert any("unequal run counts across envs, the first 2 runs" in n for n in s["notes"])
 
 

@@ -568,7 +568,7 @@ def export(runs, results, script_dir, dest):
             else:
                 with open(os.path.join(run.run_dir, name)) as f:
                     data = json.load(f)
-                if name == "config.json" and data.get("command"):
+                if name == "config.json" and data.get("command") and os.path.isabs(data["command"][1]):
                     data["command"][:2] = ["python", os.path.relpath(data["command"][1], os.path.abspath(script_dir))]
                 with open(tmp, "w") as f:
                     json.dump(machine_free(data, results, dest), f, indent=2, allow_nan=False)

@@ -517,6 +517,10 @@ def test_export_copies_what_describes_the_runs_with_machine_free_paths(tmp_path,
         for value in (*cfg["command"], *args.values()):
             assert not os.path.isabs(value), value
     assert not os.path.exists(absent.run_dir)  # export runs nothing
+    again = argv[:-1] + ["out/runs", "--export", "out/again"]  # an export of an export (runs copied back)
+    assert run.main(again) == 0
+    cfg = json.loads((tmp_path / "out" / "again" / done.name / "config.json").read_text())
+    assert cfg["command"][:2] == ["python", "sac_hier.py"]
 
 
 STEPS = textwrap.dedent("""

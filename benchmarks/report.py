@@ -545,11 +545,14 @@ def write_json(path, obj):
 
 
 def side_by_side(sources, reps, seed):
-    """Per (env, config) at matched budget, the IQMs of ``sources`` ([(name, folder)]) and whether they agree."""
-    names = [name for name, _ in sources]
+    """Per (env, config) with runs of the reference (1st name), at matched budget, the IQMs of ``sources``
+    ([(name, folder)]; a name given twice pools its folders) and whether they agree with the reference."""
+    names = list(dict.fromkeys(name for name, _ in sources))
     evals = pd.concat([load_runs([root], need="config.json")[0].assign(source=name) for name, root in sources])
     entries = []
     for (env, config), ev in evals.groupby(["env_id", "config"]):
+        if names[0] not in set(ev.source):
+            continue
         cut, budget, short = at_matched_budget(ev, "source")
         source_of, last = ev.groupby("run").source.first(), ev.groupby("run").global_step.max()
         left_out = [f"{source_of[r]}: {os.path.basename(r)} (evaluated up to {last[r]:,})" for r in short]

@@ -702,25 +702,23 @@ def test_side_by_side_matched_budget_iqm_auc_and_agreement(tmp_path):
     write_run(ours, "h/s0", [0.0, 0.0, 0.1], env_id="PandaPush-v3", config="HiER+ [HER]", hier=True, ise="self-paced")
     for d in ("b/s0", "b/s1", "h/s0"):
         open(os.path.join(ours, d, "config.json"), "w").write("{}")  # run.py writes one beside args.json
-    side = report.side_by_side([("authors' code", str(a)), ("ours", str(ours))], reps=REPS, seed=0)
-    (base, plus) = side["entries"]
-    assert (base["config"], base["budget"], plus["config"], plus["budget"]) == (
-        "Baseline [HER]",
-        3000,
-        "HiER+ [HER]",
-        3000,
-    )
+    write_run(tmp_path / "more", "b/s2", [0.1, 0.2, 0.3], env_id="PandaPush-v3", seed=2, config="Baseline [HER]")
+    open(os.path.join(tmp_path, "more", "b/s2", "config.json"), "w").write("{}")
+    sources = [("authors' code", str(a)), ("ours", str(ours)), ("ours", str(tmp_path / "more"))]  # "ours" pools two
+    side = report.side_by_side(sources, reps=REPS, seed=0)
+    assert side["sources"] == ["authors' code", "ours"]
+    (base,) = side["entries"]  # HiER+ [HER] has no run of the reference: no entry
+    assert (base["config"], base["budget"]) == ("Baseline [HER]", 3000)
     assert base["left_out"] == ["authors' code: short (evaluated up to 1,000)"]
     ref, mine = base["rows"]["authors' code"], base["rows"]["ours"]
-    assert ref["n_runs"] == mine["n_runs"] == 2 and ref["agrees"] is None
-    assert ref["best"] == pytest.approx(0.85) and mine["best"] == pytest.approx(0.85)  # IQM of 2 = mean
+    assert ref["n_runs"] == 2 and mine["n_runs"] == 3 and ref["agrees"] is None
+    assert ref["best"] == pytest.approx(0.85) and mine["best"] == pytest.approx(2.0 / 3)  # IQM of 2 or 3 = mean
     assert ref["auc"] == pytest.approx((1.6 / 3 + 1.9 / 3) / 2)
-    assert mine["auc"] == pytest.approx((1.7 / 3 + 1.7 / 3) / 2)  # the 4th evaluation is past the budget
-    assert mine["agrees"] is True
-    assert list(plus["rows"]) == ["ours"] and plus["rows"]["ours"]["agrees"] is None  # no authors' run: no verdict
+    assert mine["auc"] == pytest.approx((1.7 / 3 + 1.7 / 3 + 0.6 / 3) / 3)  # the 4th evaluation is past the budget
+    assert mine["agrees"] is True  # [0.3, 0.9] overlaps
     md = report.render_side_by_side(side)
     assert "| PandaPush-v3 | Baseline [HER] | authors' code | 2 | 3,000 | 0.850 [" in md and "| reference |" in md
-    assert "| agrees |" in md and "| HiER+ [HER] | ours | 1 | 3,000 |" in md and "| - |" in md
+    assert "| agrees |" in md and "HiER+ [HER]" not in md
     far = tmp_path / "far"
     write_export(far, "r1", [0.0, 0.0, 0.0])
     write_export(far, "r2", [0.0, 0.05, 0.0])

@@ -18,6 +18,7 @@ RUNS = os.path.join("benchmarks", "results", "table3")  # the Table 3 grid (docs
 START, END = report.START_MARKER, report.END_MARKER
 # the --side-by-side sources of the report command in docs/fidelity.md ("Side by side with the authors' code")
 SIDE_BY_SIDE = ["authors' code=benchmarks/results/authors", "ours=benchmarks/results/ab-authors-actor",
+                "ours=benchmarks/results/table3",
                 "ours with CleanRL's actor=benchmarks/results/paper-protocol",
                 "ours before the protocol defaults=benchmarks/results/runs/push"]
 

@@ -371,7 +371,7 @@ def make_plots(summary, evals, out):
 
 
 def _safe_name(text):
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "env"
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", text.replace("+", "plus")).strip("_") or "env"  # HiER+ is not HiER
 
 
 def md_table(df):

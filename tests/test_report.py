@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import sys
 
 import numpy as np
@@ -724,6 +725,11 @@ def test_side_by_side_matched_budget_iqm_auc_and_agreement(tmp_path):
     write_export(far, "r2", [0.0, 0.05, 0.0])
     side = report.side_by_side([("authors' code", str(a)), ("far", str(far))], reps=REPS, seed=0)
     assert side["entries"][0]["rows"]["far"]["agrees"] is False and "| differs |" in report.render_side_by_side(side)
+
+
+def test_figure_names_keep_configs_apart():
+    names = {report._safe_name(c) for c in ("HiER [HER]", "HiER+ [HER]", "HiER [HER] [hier-include-eval=false]")}
+    assert len(names) == 3 and all(re.fullmatch(r"[A-Za-z0-9._-]+", n) for n in names)
 
 
 @pytest.mark.slow

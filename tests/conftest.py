@@ -6,6 +6,10 @@ import subprocess
 import sys
 
 import pytest
+import torch
+
+if os.environ.get("PYTEST_XDIST_WORKER"):  # pytest -n: the workers share the cores, one torch thread each
+    torch.set_num_threads(1)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 AGENTS = [s for s in ("sac_hier.py", "td3_hier.py", "ddpg_hier.py") if os.path.exists(os.path.join(ROOT, s))]

@@ -77,7 +77,7 @@ def test_readme_is_short():
 def test_readme_gives_the_test_command_ci_runs():
     ci = open(os.path.join(ROOT, ".ci", "run"), encoding="utf-8").read()
     commands = [line.strip() for line in ci.splitlines() if line.strip().startswith("python -m pytest")]
-    assert commands == ["python -m pytest -q tests"]
+    assert len(commands) == 1 and "-m" not in commands[0].split()[3:], f"CI runs the whole suite, once: {commands}"
     blocks = re.findall(r"^```bash\n(.*?)^```", open(README, encoding="utf-8").read(), flags=re.S | re.M)
     assert any(line.split("#")[0].strip() == commands[0] for b in blocks for line in b.splitlines())
 

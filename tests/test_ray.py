@@ -16,6 +16,7 @@ from conftest import ROOT, SLOW_SCRIPT, load_benchmark, read_eval
 
 run = load_benchmark("run")
 ray = pytest.importorskip("ray")
+pytestmark = pytest.mark.xdist_group("ray")  # one pytest worker runs this file: one Ray head, not one per worker
 
 RUN_PY = os.path.join(ROOT, "benchmarks", "run.py")
 # a tiny, fast budget (as conftest's TINY, split into run.py's own flags and --extra)

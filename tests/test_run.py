@@ -334,10 +334,16 @@ FAKE = textwrap.dedent("""
     print("fake run", get("--seed"), flush=True)
     with open(os.path.join(run_dir, "eval.csv"), "w") as f:
         f.write("global_step,success_rate,mean_return,mean_length\\n100,0.5,-30.0,50.0\\n")
-    time.sleep(0.3)
+    # wait (at most 60 s) until a second run has started: with 2 workers it comes at once, with 1 never
+    started = os.path.join(os.path.dirname(os.path.abspath(get("--runs-dir"))), "started")
+    os.makedirs(started, exist_ok=True)
+    open(os.path.join(started, get("--run-name")), "w").close()
+    deadline = time.time() + 60
+    while len(os.listdir(started)) < 2 and time.time() < deadline:
+        time.sleep(0.05)
     with open(os.path.join(run_dir, "summary.json"), "w") as f:
         json.dump({"best_success_rate": 0.5, "argv": argv, "omp": os.environ.get("OMP_NUM_THREADS"),
-                   "mkl": os.environ.get("MKL_NUM_THREADS")}, f)
+                   "mkl": os.environ.get("MKL_NUM_THREADS"), "runs_started": len(os.listdir(started))}, f)
 """)
 FAIL = "import sys\nprint('something broke: line A')\nprint('Traceback: boom', file=sys.stderr)\nsys.exit(3)\n"
 
@@ -371,9 +377,7 @@ def test_worker_pool_on_fake_scripts(tmp_path, capsys):
         "--results",
         str(results),
     ]
-    t0 = time.time()
     assert run.main(argv) == 1
-    assert time.time() - t0 < 20
     out = capsys.readouterr().out
     good = sorted(p.name for p in results.iterdir() if p.name.startswith("good__"))
     assert good == [
@@ -385,6 +389,7 @@ def test_worker_pool_on_fake_scripts(tmp_path, capsys):
     for name in good:
         summary = json.load(open(results / name / "summary.json"))
         assert summary["omp"] == "1" and summary["mkl"] == "1"
+        assert summary["runs_started"] >= 2  # two workers: no run finished before a second one started
         argv_seen = summary["argv"]
         assert argv_seen[argv_seen.index("--run-name") + 1] == name and "--threads" in argv_seen
         assert "--resume" not in argv_seen

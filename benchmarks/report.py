@@ -91,10 +91,11 @@ def per_run(evals):
     return runs.reset_index().sort_values(["env_id", "config", "seed", "run"], ignore_index=True)
 
 
-def at_matched_budget(evals, by):
-    """Evaluations up to the largest step a run of each ``by`` group reached, less shorter runs; the step; those."""
-    last = evals.groupby("run").global_step.max()
-    budget = int(evals.groupby(by).global_step.max().min())
+def at_matched_budget(evals, by, among=None):
+    """Evaluations up to the largest step a run of each ``by`` group (of those in ``among``, if given) reached, less
+    shorter runs; the step; those."""
+    last, reached = evals.groupby("run").global_step.max(), evals.groupby(by).global_step.max()
+    budget = int(reached.min() if among is None else reached[reached.index.isin(among)].min())
     short = sorted(last.index[last < budget])
     return evals[(evals.global_step <= budget) & ~evals.run.isin(short)], budget, short
 
@@ -257,22 +258,27 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         tables[env] = score_table(er, metric, reps, seed)
         dup = er[er.seed.notna() & er.duplicated(["config", "seed"], keep=False)]
         notes += [f"{env} / {c}: duplicate seeds {sorted(set(g.seed.astype(int)))}" for c, g in dup.groupby("config")]
+        why = {}  # run: what the notes say of it (one line per run)
         for r, n in zip(er.itertuples(), er.groupby("config").n_evals.transform("max")):  # n: its config's longest
-            why = {"no summary.json": not r.finished, f"{r.n_evals}/{n} evaluations": r.n_evals < n}
-            if any(why.values()):
-                why = ", ".join(w for w, bad in why.items() if bad)
-                notes.append(f"{r.env_id} / {r.config} seed {r.seed}: unfinished ({why}) - `{r.run}`")
-        cut, budget, short = at_matched_budget(ev, "config")
+            what = {"no summary.json": not r.finished, f"{r.n_evals}/{n} evaluations": r.n_evals < n}
+            if any(what.values()):
+                why[r.run] = [f"unfinished ({', '.join(w for w, bad in what.items() if bad)})"]
+        # the configs the paper reports set the budget: an extra config (an ablation) under way must not cut them
+        with_paper = sorted(set(er.config) & set(PAPER.config[PAPER.task == env]))
+        among = with_paper if 0 < len(with_paper) < er.config.nunique() else None
+        cut, budget, short = at_matched_budget(ev, "config", among)
         table = tables[env]
         if (er.last_step != budget).any():
             table = score_table(per_run(cut), metric, reps, seed)
-            matched[env] = {"budget": budget, "n_left_out": len(short), "table": table}
+            matched[env] = {"budget": budget, "n_left_out": len(short), "table": table, "set_by": among}
             for r in er[er.run.isin(short)].itertuples():
-                why = f"left out of the matched-budget table ({r.last_step:,} of {budget:,} steps)"
-                notes.append(f"{env} / {r.config} seed {r.seed}: {why}")
+                left_out = f"left out of the matched-budget table ({r.last_step:,} of {budget:,} steps)"
+                why.setdefault(r.run, []).append(left_out)
+        for r in er[er.run.isin(list(why))].itertuples():
+            notes.append(f"{env} / {r.config} seed {r.seed}: {'; '.join(why[r.run])} - `{r.run}`")
         paper[env] = paper_comparison(table, env, metric, matched[env]["budget"] if env in matched else None)
 
-    scores, aggregate = {}, {}
+    scores, aggregate, unequal = {}, {}, {}
     for c in configs:
         cr = runs[runs.config == c]
         cenvs = sorted(cr.env_id.unique())
@@ -280,8 +286,10 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         last = score_matrix(cr, "last", cenvs)[0].mean()  # over the runs the scores use
         aggregate[c] = {"envs": cenvs, "n_envs": len(cenvs), "runs_per_env": n, "last_success": last}
         if (cr.groupby("env_id").size() != n).any():
-            notes.append(f"aggregate / {c}: unequal run counts across envs, the first {n} runs (by seed) of each are"
-                         " used")
+            unequal.setdefault(n, []).append(c)
+    for n, cs in unequal.items():
+        notes.append(f"aggregate / {', '.join(cs)}: unequal run counts across envs, the first {n} runs (by seed) of"
+                     " each are used")
     for c, est in intervals(scores, aggregate_metrics, reps, seed).items():
         aggregate[c].update(estimates(est))
     aggregate = pd.DataFrame(aggregate).T
@@ -295,9 +303,15 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
             missing = ", ".join(c for c in (x, y) if c not in configs)
             notes.append(f"P(improvement) {x} vs {y}: " + (f"no runs for {missing}" if missing else "no env in common"))
             continue
-        (mx, nx), (my, ny) = (score_matrix(runs[runs.config == c], metric, common) for c in (x, y))
+        # per env, both configs at their matched budget: an unfinished config is not set against finished runs
+        pair = evals[evals.config.isin([x, y]) & evals.env_id.isin(common)].groupby("env_id")
+        cuts = [at_matched_budget(ev, "config") for _, ev in pair]
+        pr = per_run(pd.concat([cut for cut, _, _ in cuts]))
+        (mx, nx), (my, ny) = (score_matrix(pr[pr.config == c], metric, common) for c in (x, y))
         est = intervals({0: [mx, my]}, metrics.probability_of_improvement, reps, seed)[0]
-        poi.append({"x": x, "y": y, "envs": common, "runs_x": nx, "runs_y": ny, **estimates(est, ["p"])})
+        budgets = [budget for _, budget, _ in cuts]
+        poi.append({"x": x, "y": y, "envs": common, "budgets": budgets, "runs_x": nx, "runs_y": ny,
+                    **estimates(est, ["p"])})
 
     tau = np.linspace(0.0, 1.0, 101)
     with seeded_global_rng(seed):
@@ -424,7 +438,7 @@ def render_markdown(summary, image_prefix=None, level=2):
         if m:
             cut = f"later evaluations and {m['n_left_out']} shorter run(s) left out"
             out += ["", f"At the matched budget of {m['budget']:,} steps (the largest step that a run of every config"]
-            out[-1] += f" of {env} has reached; {cut}):"
+            out[-1] += f" of {env}{' that the paper reports' if m['set_by'] else ''} has reached; {cut}):"
             out += ["", *_env_table(m["table"], what)]
         out += [*image(f"{env} learning curves", f"curves_{_safe_name(env)}.png"), ""]
 
@@ -442,7 +456,10 @@ def render_markdown(summary, image_prefix=None, level=2):
     else:
         runs = poi.runs_x.astype(str) + " / " + poi.runs_y.astype(str)
         cols = {"X": poi.x, "Y": poi.y, "Envs": poi.envs.map(len), "Runs/env X / Y": runs}
+        cols["Budget"] = poi.budgets.map(lambda b: _span(b, "{:,}".format))
         cols["P(X > Y) [95% CI]"] = _est(poi, "p")
+        out += ["Each pair is scored per env at its matched budget: the largest step that a run of both configs has"
+                " reached (shorter runs left out).", ""]
         out += md_table(pd.DataFrame(cols)) + image("probability of improvement", "probability_of_improvement.png")
 
     out += ["", f"{h} Against the paper", ""]

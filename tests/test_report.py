@@ -210,6 +210,11 @@ def test_aggregate_median_is_median_of_env_means_and_unequal_counts(tmp_path):
     assert a["og"] == pytest.approx(1 - np.mean([0.1, 0.3, 0.5, 0.5, 0.9, 1.0]))
     assert a["last_success"] == pytest.approx(np.mean([0.05, 0.15, 0.25, 0.25, 0.45, 0.5]))  # the same 6 runs
     assert any("unequal run counts across envs, the first 2 runs" in n for n in s["notes"])
+    for env, vals in (("A-v0", [0.2, 0.4]), ("B-v0", [0.6, 0.6, 0.6])):  # HiER [HER]: also 2 runs per env
+        write_seeds(tmp_path / "h", env, vals, env_id=env, hier=True)
+    notes = [n for n in summarize(tmp_path)["notes"] if "unequal run counts" in n]
+    one = "aggregate / Baseline [HER], HiER [HER]: unequal run counts across envs, the first 2 runs (by seed) of each"
+    assert notes == [one + " are used"]  # one note for the configs that use as many runs
 
 
 def test_probability_of_improvement_values_and_custom_pairs(tmp_path):
@@ -675,8 +680,38 @@ def test_matched_budget_leaves_out_a_run_that_has_just_started(tmp_path):
     assert m["table"].loc["Baseline [HER]", "mean"] == pytest.approx(0.25)
     assert m["table"].loc["HiER [HER]", "mean"] == pytest.approx(0.5)
     assert entry(s, "Baseline [HER]")["n_runs"] == 3  # the full table keeps it
-    note = "PandaSlide-v3 / Baseline [HER] seed 2: left out of the matched-budget table (1,000 of 3,000 steps)"
-    assert note in s["notes"] and "and 1 shorter run(s) left out" in report.render_markdown(s)
+    note = "PandaSlide-v3 / Baseline [HER] seed 2: unfinished (no summary.json, 1/4 evaluations); left out of the"
+    note += " matched-budget table (1,000 of 3,000 steps) - `"  # one note per run
+    assert any(n.startswith(note) for n in s["notes"]) and "and 1 shorter run(s) left out" in report.render_markdown(s)
+
+
+def test_an_ablation_under_way_does_not_cut_the_paper_configs_budget(tmp_path):
+    # issue 21: Baseline and HiER finished 4 evals; the ablation (no paper number) is at 2. The paper's configs keep
+    # their 4,000 steps; the ablation leaves the matched table, and P(ablation > HiER) is scored at 2,000 steps.
+    ablation = "HiER [HER] [hier-include-eval=false]"
+    for seed in (0, 1):
+        write_run(tmp_path, f"b/s{seed}", [0.0, 0.1, 0.2, 0.3 + seed / 10], seed=seed)
+        write_run(tmp_path, f"h/s{seed}", [0.1, 0.2, 0.5, 0.8 + seed / 10], seed=seed, hier=True)
+        write_run(tmp_path, f"a/s{seed}", [0.2, 0.3], seed=seed, hier=True, config=ablation, finished=False)
+    write_run(tmp_path, "h/s2", [0.1, 0.2, 0.6], seed=2, hier=True, finished=False)  # under way: left out
+    s = summarize(tmp_path)
+    m = s["matched"]["PandaSlide-v3"]
+    assert m["budget"] == 4000 and m["set_by"] == ["Baseline [HER]", "HiER [HER]"] and m["n_left_out"] == 3
+    assert list(m["table"].index) == ["Baseline [HER]", "HiER [HER]"]
+    assert m["table"].loc["HiER [HER]", "seeds"] == [0, 1]
+    pc, rows, _ = _pc(s)
+    assert pc["budget"] == 4000 and rows.loc["HiER [HER]", "iqm"] == pytest.approx(0.85)
+    note = f"PandaSlide-v3 / {ablation} seed 0: unfinished (no summary.json); left out of the matched-budget table"
+    assert any(n.startswith(note + " (2,000 of 4,000 steps) - `") for n in s["notes"])
+    poi = {(p["x"], p["y"]): p for p in s["probability_of_improvement"]}
+    vs_hier, vs_base = poi[(ablation, "HiER [HER]")], poi[(ablation, "Baseline [HER]")]
+    assert vs_hier["budgets"] == vs_base["budgets"] == [2000] and vs_hier["runs_y"] == 3
+    assert vs_hier["p"] == pytest.approx(1.0)  # at 2,000 steps: 0.3 against HiER's 0.2, three seeds
+    assert vs_base["p"] == pytest.approx(1.0)  # and against the Baseline's 0.1
+    assert poi[("HiER [HER]", "Baseline [HER]")]["budgets"] == [4000]
+    section = report.render_markdown(s)
+    assert "a run of every config of PandaSlide-v3 that the paper reports has reached;" in section
+    assert f"| {ablation} | HiER [HER] | 1 | 2 / 3 | 2,000 | 1.000 [" in section
 
 
 # ----------------------------------------------------------------------------- side by side with the authors' code

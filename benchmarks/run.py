@@ -555,11 +555,26 @@ def machine_free(value, results, dest):
     return value
 
 
+def evaluations(run_dir):
+    """(number of evaluations, last global_step) of a run folder's eval.csv; (0, "none") without one."""
+    with contextlib.suppress(OSError), open(os.path.join(run_dir, "eval.csv")) as f:
+        rows = list(csv.reader(f))[1:]  # the header is no evaluation
+        if rows:
+            return len(rows), rows[-1][0]
+    return 0, "none"
+
+
 def export(runs, results, script_dir, dest):
-    """--export: each existing run's EXPORTED files into dest/<run name>/, with machine-free paths; a line per run."""
+    """--export: each existing run's EXPORTED files into dest/<run name>/, with machine-free paths; a line per run.
+    A run that has fewer evaluations than its copy in dest (started again: its checkpoint was lost) keeps that copy."""
     results = os.path.abspath(results)
-    exported = [run for run in runs if os.path.isdir(run.run_dir)]
-    for run in exported:
+    exported = []
+    for run in [run for run in runs if os.path.isdir(run.run_dir)]:
+        (n, step), (n_dest, step_dest) = evaluations(run.run_dir), evaluations(os.path.join(dest, run.name))
+        if n_dest > n:
+            print(f"kept {run.name} in {dest}: it has {n_dest} evaluations (to global_step {step_dest}), the run {n}")
+            continue
+        exported.append(run)
         os.makedirs(os.path.join(dest, run.name), exist_ok=True)
         for name in [n for n in EXPORTED if os.path.exists(os.path.join(run.run_dir, n))]:
             tmp = os.path.join(dest, run.name, name + ".tmp")
@@ -573,9 +588,6 @@ def export(runs, results, script_dir, dest):
                 with open(tmp, "w") as f:
                     json.dump(machine_free(data, results, dest), f, indent=2, allow_nan=False)
             os.replace(tmp, os.path.join(dest, run.name, name))
-        step = "none"
-        with contextlib.suppress(OSError, IndexError), open(os.path.join(run.run_dir, "eval.csv")) as f:
-            step = list(csv.reader(f))[1:][-1][0]  # the header is no evaluation
         state = "finished" if os.path.exists(os.path.join(run.run_dir, "summary.json")) else "under way"
         print(f"exported {run.name}: last evaluation at global_step {step}, {state}")
     print(f"{len(exported)} of {len(runs)} runs exported to {dest}")

@@ -526,6 +526,14 @@ def test_export_copies_what_describes_the_runs_with_machine_free_paths(tmp_path,
     assert run.main(again) == 0
     cfg = json.loads((tmp_path / "out" / "again" / done.name / "config.json").read_text())
     assert cfg["command"][:2] == ["python", "sac_hier.py"]
+    # a run started again from step 0 (its checkpoint lost) does not replace the longer copy exported before
+    (results / under_way.name / "eval.csv").write_text("global_step,success_rate,mean_return,mean_length\n")
+    capsys.readouterr()
+    assert run.main(argv + ["--export", "out/runs"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1:] == [f"kept {under_way.name} in out/runs: it has 2 evaluations (to global_step 2000), the run 0",
+                         "1 of 3 runs exported to out/runs"]
+    assert (out / under_way.name / "eval.csv").read_text().endswith("2000,0.5,-30.0,40.0\n")
 
 
 STEPS = textwrap.dedent("""

@@ -576,7 +576,7 @@ def export(runs, results, script_dir, dest):
             continue
         exported.append(run)
         os.makedirs(os.path.join(dest, run.name), exist_ok=True)
-        for name in [n for n in EXPORTED if os.path.exists(os.path.join(run.run_dir, n))]:
+        for name in [f for f in EXPORTED if os.path.exists(os.path.join(run.run_dir, f))]:
             tmp = os.path.join(dest, run.name, name + ".tmp")
             if name == "eval.csv":
                 shutil.copyfile(os.path.join(run.run_dir, name), tmp)

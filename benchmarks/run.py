@@ -174,6 +174,14 @@ def read_json(path):
     return {}
 
 
+def run_flags(command):
+    """A run's command without the interpreter, the script and the --runs-dir value: a folder copied back moved."""
+    flags = list(command[2:])
+    if "--runs-dir" in flags:
+        del flags[flags.index("--runs-dir") + 1]
+    return flags
+
+
 def write_config(run):
     """config.json: what the report needs to name the run, and the commit of each code that ran a part of it."""
     os.makedirs(run.run_dir, exist_ok=True)
@@ -608,7 +616,7 @@ def main(argv=None):
     states = {run: run.state() for run in runs}
     for run in runs:  # a run folder made with another command (budget, --extra) than this one
         old = read_json(os.path.join(run.run_dir, "config.json")).get("command")
-        if old is not None and old[2:] != list(run.command[2:]):
+        if old is not None and run_flags(old) != run_flags(run.command):
             why = "its state is used as it is: use another --results folder for another budget"
             print(f"warning: {run.name} was set up with another command (see its config.json); {why}", file=sys.stderr)
     todo = [run for run in runs if states[run] in ("resume", "fresh")]

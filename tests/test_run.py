@@ -526,6 +526,11 @@ def test_export_copies_what_describes_the_runs_with_machine_free_paths(tmp_path,
     assert run.main(again) == 0
     cfg = json.loads((tmp_path / "out" / "again" / done.name / "config.json").read_text())
     assert cfg["command"][:2] == ["python", "sac_hier.py"]
+    capsys.readouterr()
+    assert run.main(argv[:-1] + ["out/runs", "--dry-run"]) == 0  # the copies' --runs-dir moved, their flags did not
+    assert "another command" not in capsys.readouterr().err
+    assert run.main(argv[:-1] + ["out/runs", "--dry-run", "--eval-freq", "500"]) == 0
+    assert capsys.readouterr().err.count("was set up with another command") == 2
     # a run started again from step 0 (its checkpoint lost) does not replace the longer copy exported before
     (results / under_way.name / "eval.csv").write_text("global_step,success_rate,mean_return,mean_length\n")
     capsys.readouterr()

@@ -252,7 +252,7 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         raise ReportError(f"need runs, --metric best or last and --reps > 0 (got {metric!r}, {reps})")
     notes, runs = list(notes), per_run(evals)
     envs, configs = sorted(runs.env_id.unique()), sorted(runs.config.unique(), key=labels.sort_key)
-    tables, matched, paper = {}, {}, {}
+    tables, matched, paper, at_budget = {}, {}, {}, []
     for env in envs:
         ev, er = evals[evals.env_id == env], runs[runs.env_id == env]
         tables[env] = score_table(er, metric, reps, seed)
@@ -267,6 +267,7 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         with_paper = sorted(set(er.config) & set(PAPER.config[PAPER.task == env]))
         among = with_paper if 0 < len(with_paper) < er.config.nunique() else None
         cut, budget, short = at_matched_budget(ev, "config", among)
+        at_budget.append(cut)
         table = tables[env]
         if (er.last_step != budget).any():
             table = score_table(per_run(cut), metric, reps, seed)
@@ -279,8 +280,12 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         paper[env] = paper_comparison(table, env, metric, matched[env]["budget"] if env in matched else None)
 
     scores, aggregate, unequal = {}, {}, {}
+    matched_runs = per_run(pd.concat(at_budget))  # each env at its matched budget: no early run beside finished ones
     for c in configs:
-        cr = runs[runs.config == c]
+        cr = matched_runs[matched_runs.config == c]
+        if cr.empty:
+            notes.append(f"aggregate / {c}: no run at the matched budget of any env yet; left out")
+            continue
         cenvs = sorted(cr.env_id.unique())
         scores[c], n = score_matrix(cr, metric, cenvs)
         last = score_matrix(cr, "last", cenvs)[0].mean()  # over the runs the scores use
@@ -316,7 +321,7 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
     tau = np.linspace(0.0, 1.0, 101)
     with seeded_global_rng(seed):
         prof, ci = library.create_performance_profile(scores, tau, reps=reps)
-    profile = {"tau": tau, **{c: {"point": prof[c], "lo": ci[c][0], "hi": ci[c][1]} for c in configs}}
+    profile = {"tau": tau, **{c: {"point": prof[c], "lo": ci[c][0], "hi": ci[c][1]} for c in scores}}
     protocol = {"metric": metric, "reps": reps, "seed": seed, "ci": "95%, stratified bootstrap, percentile"}
     return dict(protocol=protocol, envs_order=envs, configs_order=configs, envs=tables, matched=matched,
                 aggregate=aggregate, probability_of_improvement=poi, performance_profile=profile,
@@ -358,6 +363,7 @@ def make_plots(summary, evals, out):
         plot_curves(evals[evals.env_id == env], "config", configs, title, path, reps, seed)
     colors = dict(zip(configs, sns.color_palette("colorblind" if len(configs) <= 10 else "tab20", len(configs))))
     agg = summary["aggregate"]
+    configs = list(agg.index)  # those with runs at a matched budget
     point = {c: agg.loc[c, list(METRICS)].to_numpy(float) for c in configs}
     ci = {c: np.array([agg.loc[c, [k + s for k in METRICS]].to_numpy(float) for s in ("_lo", "_hi")]) for c in configs}
     bottom = plt.rcParams["figure.subplot.bottom"] - 0.8 / (0.55 * len(configs))  # the x label 0.8 inch below
@@ -444,7 +450,8 @@ def render_markdown(summary, image_prefix=None, level=2):
 
     agg = summary["aggregate"]
     cols = {"Config": agg.index, "Envs": agg.n_envs, "Runs/env": agg.runs_per_env, **_stat_columns(agg, what)}
-    text = "rliable aggregates over all runs and envs of a config (median = median of per-env means); runs/env:"
+    text = "rliable aggregates over the runs of a config at each env's matched budget (median = median of per-env"
+    text += " means); runs/env:"
     out += [f"{h} Aggregate across envs", "", text + " the runs used per env (the smallest count of the config).", ""]
     out += md_table(pd.DataFrame({**cols, "Last success": agg.last_success.map(F3)}))
     out += image("aggregate metrics", "aggregate_intervals.png")

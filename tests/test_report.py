@@ -712,6 +712,14 @@ def test_an_ablation_under_way_does_not_cut_the_paper_configs_budget(tmp_path):
     section = report.render_markdown(s)
     assert "a run of every config of PandaSlide-v3 that the paper reports has reached;" in section
     assert f"| {ablation} | HiER [HER] | 1 | 2 / 3 | 2,000 | 1.000 [" in section
+    # the aggregate, too, takes the runs at the matched budget: HiER's seed 2 under way and the ablation stay out
+    agg = s["aggregate"]
+    assert list(agg.index) == ["Baseline [HER]", "HiER [HER]"] and agg.loc["HiER [HER]", "runs_per_env"] == 2
+    assert agg.loc["HiER [HER]", "mean"] == pytest.approx(0.85)  # seeds 0 and 1: 0.8 and 0.9
+    assert f"aggregate / {ablation}: no run at the matched budget of any env yet; left out" in s["notes"]
+    os.makedirs(tmp_path / "plots")
+    report.make_plots(s, report.load_runs([str(tmp_path)])[0], str(tmp_path / "plots"))
+    assert os.path.exists(tmp_path / "plots" / "performance_profile.png")
 
 
 # ----------------------------------------------------------------------------- side by side with the authors' code

@@ -267,10 +267,10 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         with_paper = sorted(set(er.config) & set(PAPER.config[PAPER.task == env]))
         among = with_paper if 0 < len(with_paper) < er.config.nunique() else None
         cut, budget, short = at_matched_budget(ev, "config", among)
-        at_budget.append(cut)
+        at_budget.append(per_run(cut))
         table = tables[env]
         if (er.last_step != budget).any():
-            table = score_table(per_run(cut), metric, reps, seed)
+            table = score_table(at_budget[-1], metric, reps, seed)
             matched[env] = {"budget": budget, "n_left_out": len(short), "table": table, "set_by": among}
             for r in er[er.run.isin(short)].itertuples():
                 left_out = f"left out of the matched-budget table ({r.last_step:,} of {budget:,} steps)"
@@ -280,7 +280,7 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         paper[env] = paper_comparison(table, env, metric, matched[env]["budget"] if env in matched else None)
 
     scores, aggregate, unequal = {}, {}, {}
-    matched_runs = per_run(pd.concat(at_budget))  # each env at its matched budget: no early run beside finished ones
+    matched_runs = pd.concat(at_budget, ignore_index=True)  # each env at its matched budget, not early runs
     for c in configs:
         cr = matched_runs[matched_runs.config == c]
         if cr.empty:
@@ -363,20 +363,20 @@ def make_plots(summary, evals, out):
         plot_curves(evals[evals.env_id == env], "config", configs, title, path, reps, seed)
     colors = dict(zip(configs, sns.color_palette("colorblind" if len(configs) <= 10 else "tab20", len(configs))))
     agg = summary["aggregate"]
-    configs = list(agg.index)  # those with runs at a matched budget
-    point = {c: agg.loc[c, list(METRICS)].to_numpy(float) for c in configs}
-    ci = {c: np.array([agg.loc[c, [k + s for k in METRICS]].to_numpy(float) for s in ("_lo", "_hi")]) for c in configs}
-    bottom = plt.rcParams["figure.subplot.bottom"] - 0.8 / (0.55 * len(configs))  # the x label 0.8 inch below
+    shown = list(agg.index)  # the configs with runs at a matched budget
+    point = {c: agg.loc[c, list(METRICS)].to_numpy(float) for c in shown}
+    ci = {c: np.array([agg.loc[c, [k + s for k in METRICS]].to_numpy(float) for s in ("_lo", "_hi")]) for c in shown}
+    bottom = plt.rcParams["figure.subplot.bottom"] - 0.8 / (0.55 * len(shown))  # the x label 0.8 inch below
     kw = {"xlabel": f"success rate ({summary['protocol']['metric']} of each run)", "xlabel_y_coordinate": bottom}
     kw.update(row_height=0.55)
-    fig, _ = plot_utils.plot_interval_estimates(point, ci, list(METRICS.values()), configs, colors, **kw)
+    fig, _ = plot_utils.plot_interval_estimates(point, ci, list(METRICS.values()), shown, colors, **kw)
     _save(fig, os.path.join(out, "aggregate_intervals.png"))
     prof = summary["performance_profile"]
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    profiles, cis = {c: prof[c]["point"] for c in configs}, {c: (prof[c]["lo"], prof[c]["hi"]) for c in configs}
+    profiles, cis = {c: prof[c]["point"] for c in shown}, {c: (prof[c]["lo"], prof[c]["hi"]) for c in shown}
     axes = {"xlabel": r"success rate ($\tau$)", "ylabel": r"fraction of runs with score $> \tau$"}
     plot_utils.plot_performance_profiles(profiles, prof["tau"], cis, colors=colors, ax=ax, **axes)
-    _legend(ax, len(configs))
+    _legend(ax, len(shown))
     _save(fig, os.path.join(out, "performance_profile.png"))
     poi = summary["probability_of_improvement"]
     if poi:  # pairs keyed "X<US>Y": the unit separator is in no label

@@ -9,6 +9,7 @@ What it reads, scores and writes: docs/reproducing.md#the-report.
 
 import argparse
 import contextlib
+import functools
 import itertools
 import json
 import math
@@ -271,10 +272,11 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         table = tables[env]
         if (er.last_step != budget).any():
             table = score_table(at_budget[-1], metric, reps, seed)
-            matched[env] = {"budget": budget, "n_left_out": len(short), "table": table, "set_by": among}
+            matched[env] = {"budget": budget, "n_left_out": len(short), "table": table, "set_by": among, "left_out": []}
             for r in er[er.run.isin(short)].itertuples():
                 left_out = f"left out of the matched-budget table ({r.last_step:,} of {budget:,} steps)"
                 why.setdefault(r.run, []).append(left_out)
+                matched[env]["left_out"].append(f"{r.config} seed {r.seed} ({r.last_step:,} steps)")
         for r in er[er.run.isin(list(why))].itertuples():
             notes.append(f"{env} / {r.config} seed {r.seed}: {'; '.join(why[r.run])} - `{r.run}`")
         paper[env] = paper_comparison(table, env, metric, matched[env]["budget"] if env in matched else None)
@@ -415,21 +417,28 @@ def _seeds(n, unfinished, short):
     return f"{n} ({flags})" if flags else str(n)
 
 
+def _run_columns(t):
+    """Config, seeds (with the unfinished and short runs) and budget of a score table's rows."""
+    seeds = list(map(_seeds, t.n_runs, t.n_unfinished, t.n_short))
+    return {"Config": t.index, "Seeds": seeds, "Budget": t.budget.map("{:,}".format)}
+
+
+def _poi_columns(poi):
+    runs = poi.runs_x.astype(str) + " / " + poi.runs_y.astype(str)
+    return {"X": poi.x, "Y": poi.y, "Envs": poi.envs.map(len), "Runs/env X / Y": runs}
+
+
 def _env_table(t, what):
-    cols = {"Config": t.index, "Seeds": list(map(_seeds, t.n_runs, t.n_unfinished, t.n_short))}
-    cols.update({"Budget": t.budget.map("{:,}".format), **_stat_columns(t, what)})
+    cols = {**_run_columns(t), **_stat_columns(t, what)}
     cols.update({"Max": t["max"].map(F3), "Std": t["std"].map(F3), "Last success": t.last_success.map(F3)})
     cols["Last return"] = t.last_return.map("{:.2f}".format)
     return md_table(pd.DataFrame(cols))
 
 
-def render_markdown(summary, image_prefix=None, level=2):
+def render_markdown(summary, image_prefix=None):
     """The report as markdown; with image links (``image_prefix`` + file name) unless ``image_prefix`` is None."""
-    h, what, proto = "#" * level, summary["protocol"]["metric"], summary["protocol"]
-
-    def image(alt, name):
-        return [] if image_prefix is None else ["", f"![{alt}]({image_prefix}{name})"]
-
+    h, what, proto = "##", summary["protocol"]["metric"], summary["protocol"]
+    image = functools.partial(_image, image_prefix)
     out = [
         f"Score of a run: its **{what}** evaluation success rate{' (paper protocol)' if what == 'best' else ''}."
         f" Point estimates with 95% stratified-bootstrap CIs (rliable, {proto['reps']} reps, seed {proto['seed']})."
@@ -461,9 +470,7 @@ def render_markdown(summary, image_prefix=None, level=2):
     if poi.empty:
         out.append("No pairs to compare (no Baseline with the same components, or no common env).")
     else:
-        runs = poi.runs_x.astype(str) + " / " + poi.runs_y.astype(str)
-        cols = {"X": poi.x, "Y": poi.y, "Envs": poi.envs.map(len), "Runs/env X / Y": runs}
-        cols["Budget"] = poi.budgets.map(lambda b: _span(b, "{:,}".format))
+        cols = {**_poi_columns(poi), "Budget": poi.budgets.map(lambda b: _span(b, "{:,}".format))}
         cols["P(X > Y) [95% CI]"] = _est(poi, "p")
         out += ["Each pair is scored per env at its matched budget: the largest step that a run of both configs has"
                 " reached (shorter runs left out).", ""]
@@ -494,6 +501,43 @@ def render_markdown(summary, image_prefix=None, level=2):
     if summary["notes"]:
         out += ["", f"{h} Notes", "", *[f"- {n}" for n in summary["notes"]]]
     return "\n".join(out).rstrip("\n") + "\n"
+
+
+def render_front(summary, image_prefix=None):
+    """The README's view of the report: per env the table the paper's claims rest on (matched budget, paper IQM),
+    the orderings and the curves; then the probability of improvement and the aggregate figures."""
+    h, what, proto = "###", summary["protocol"]["metric"], summary["protocol"]
+    image = functools.partial(_image, image_prefix)
+    out = [f"Score of a run: its **{what}** evaluation success rate; IQM and mean over runs with 95% stratified"
+           f"-bootstrap CIs (rliable, {proto['reps']} reps, seed {proto['seed']}). Paper: IQM of {PAPER_SEEDS} runs at"
+           f" {PAPER_STEPS:,} steps (Tables 4, 6, 7, 9); inside our CI: not tested on one run.", ""]
+    for env in summary["envs_order"]:
+        m, pc = summary["matched"].get(env), summary["paper_comparison"][env]
+        t, r = (m["table"] if m else summary["envs"][env]), pc["rows"]
+        cols = {**_run_columns(t), f"IQM ({what}) [95% CI]": _est(t, "iqm"), f"Mean ({what})": _est(t, "mean")}
+        cols["Last success"] = t.last_success.map(F3)
+        cols["Paper IQM"] = [f"{x:.2f}" if x == x else "-" for x in r.paper_iqm]
+        cols["Paper inside our CI"] = list(map(_inside, r.paper_inside_ci, r.n_runs))
+        out += [f"{h} {env}", "", *md_table(pd.DataFrame(cols)), "", pc["sentence"]]
+        if m and m["left_out"]:
+            out += ["", f"Under way or short, left out at {m['budget']:,} steps: {'; '.join(m['left_out'])}."]
+        out += [*image(f"{env} learning curves", f"curves_{_safe_name(env)}.png"), ""]
+    poi = pd.DataFrame(summary["probability_of_improvement"])
+    out += [f"{h} Across envs", ""]
+    if not poi.empty:
+        cols = {**_poi_columns(poi), "P(X > Y) [95% CI]": _est(poi, "p")}
+        out += ["Probability of improvement, per env at the matched budget of each pair:", ""]
+        out += md_table(pd.DataFrame(cols))
+    out += image("probability of improvement", "probability_of_improvement.png")
+    out += image("aggregate metrics", "aggregate_intervals.png")
+    notes = [n for n in summary["notes"] if n.startswith("aggregate")]
+    out += ["", *[f"- {n}" for n in notes]] if notes else []
+    return "\n".join(out).rstrip("\n") + "\n"
+
+
+def _image(prefix, alt, name):
+    """A blank line and the link to figure ``name`` (``prefix`` + name); nothing when ``prefix`` is None."""
+    return [] if prefix is None else ["", f"![{alt}]({prefix}{name})"]
 
 
 def _inside(inside, n_runs):
@@ -655,7 +699,7 @@ def main(argv=None):
         report_md = "# HiER results report\n\n" + render_markdown(summary, None if a.no_plots else "")
         pathlib.Path(a.out, "report.md").write_text(report_md, encoding="utf-8")
         for path in targets.get("results", []):  # image links relative to each file
-            update_readme(path, render_markdown(summary, None if a.no_plots else image_prefix(path, a.out), level=3))
+            update_readme(path, render_front(summary, None if a.no_plots else image_prefix(path, a.out)))
         if sources:
             side = side_by_side(sources, a.reps, a.seed)
             if not a.no_plots:

@@ -356,7 +356,8 @@ def test_readme_block_replaced_rest_byte_identical(tmp_path):
     assert data.startswith(before[: before.index(start) + len(start)]) and data.endswith(after)
     block = data[data.index(start) + len(start) : data.index(end)].decode()
     assert "old table" not in block and "### PandaSlide-v3" in block and "HiER+ [HER]" in block
-    assert "### Against the paper" in block and "#### PandaSlide-v3" in block and "![" not in block
+    assert "Paper inside our CI" in block and "### Across envs" in block and "![" not in block
+    assert "## Against the paper" not in block and "OG (best)" not in block  # the full tables stay in report.md
     assert "\n" not in block.replace("\r\n", "")  # README's CRLF line endings kept
     report.main([str(res), "--out", str(out), "--reps", "50", "--readme", str(readme), "--no-plots"])
     assert readme.read_bytes() == data  # idempotent
@@ -720,6 +721,14 @@ def test_an_ablation_under_way_does_not_cut_the_paper_configs_budget(tmp_path):
     os.makedirs(tmp_path / "plots")
     report.make_plots(s, report.load_runs([str(tmp_path)])[0], str(tmp_path / "plots"))
     assert os.path.exists(tmp_path / "plots" / "performance_profile.png")
+    # the README's view shows the matched-budget rows only, with the paper's IQM, and names the runs it leaves out
+    front = report.render_front(s, "rep/")
+    assert "| HiER [HER] | 2 | 4,000 | 0.850 [" in front and "| 0.81 | yes |" in front and "| 3 | 4,000 |" not in front
+    assert ablation not in front.split("### Across envs")[0].split("\n\nUnder way")[0]
+    left_out = ["HiER [HER] seed 2 (3,000 steps)"] + [f"{ablation} seed {seed} (2,000 steps)" for seed in (0, 1)]
+    assert f"Under way or short, left out at 4,000 steps: {'; '.join(left_out)}." in front
+    assert f"| {ablation} | HiER [HER] | 1 | 2 / 3 | 1.000 [" in front and "](rep/curves_PandaSlide-v3.png)" in front
+    assert f"- aggregate / {ablation}: no run at the matched budget of any env yet; left out" in front
 
 
 # ----------------------------------------------------------------------------- side by side with the authors' code

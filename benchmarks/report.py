@@ -614,7 +614,9 @@ def write_json(path, obj):
 
 def side_by_side(sources, reps, seed):
     """Per (env, config) with runs of the reference (1st name), at matched budget, the IQMs of ``sources``
-    ([(name, folder)]; a name given twice pools its folders) and whether they agree with the reference."""
+    ([(name, folder)]; a name given twice pools its folders, a folder given twice counts once) and whether they
+    agree with the reference."""
+    sources = dict.fromkeys((name, os.path.abspath(root)) for name, root in sources)
     names = list(dict.fromkeys(name for name, _ in sources))
     evals = pd.concat([load_runs([root], need="config.json")[0].assign(source=name) for name, root in sources])
     entries = []

@@ -758,11 +758,13 @@ def test_side_by_side_matched_budget_iqm_auc_and_agreement(tmp_path):
     write_run(tmp_path / "more", "b/s2", [0.1, 0.2, 0.3], env_id="PandaPush-v3", seed=2, config="Baseline [HER]")
     open(os.path.join(tmp_path, "more", "b/s2", "config.json"), "w").write("{}")
     sources = [("authors' code", str(a)), ("ours", str(ours)), ("ours", str(tmp_path / "more"))]  # "ours" pools two
-    side = report.side_by_side(sources, reps=REPS, seed=0)
+    again = [("ours", f"{ours}/"), ("authors' code", str(a))]  # folders given twice (as the CLI may) load once
+    side = report.side_by_side(sources + again, reps=REPS, seed=0)
     assert side["sources"] == ["authors' code", "ours"]
     (base,) = side["entries"]  # HiER+ [HER] has no run of the reference: no entry
     assert (base["config"], base["budget"]) == ("Baseline [HER]", 3000)
     assert base["left_out"] == ["authors' code: short (evaluated up to 1,000)"]
+    assert len(base["evals"]) == 5 * 3  # 2 + 3 runs of 3 evaluations, each loaded once
     ref, mine = base["rows"]["authors' code"], base["rows"]["ours"]
     assert ref["n_runs"] == 2 and mine["n_runs"] == 3 and ref["agrees"] is None
     assert ref["best"] == pytest.approx(0.85) and mine["best"] == pytest.approx(2.0 / 3)  # IQM of 2 or 3 = mean

@@ -283,15 +283,21 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
 
     scores, aggregate, unequal = {}, {}, {}
     matched_runs = pd.concat(at_budget, ignore_index=True)  # each env at its matched budget, not early runs
+    env_sets = {c: sorted(g.env_id.unique()) for c, g in matched_runs.groupby("config")}
+    # configs are aggregated on one set of envs: the widest a config has (the first such in the paper's order)
+    common = max((env_sets[c] for c in configs if c in env_sets), key=len)
     for c in configs:
-        cr = matched_runs[matched_runs.config == c]
-        if cr.empty:
+        if c not in env_sets:
             notes.append(f"aggregate / {c}: no run at the matched budget of any env yet; left out")
             continue
-        cenvs = sorted(cr.env_id.unique())
-        scores[c], n = score_matrix(cr, metric, cenvs)
-        last = score_matrix(cr, "last", cenvs)[0].mean()  # over the runs the scores use
-        aggregate[c] = {"envs": cenvs, "n_envs": len(cenvs), "runs_per_env": n, "last_success": last}
+        if env_sets[c] != common:
+            notes.append(f"aggregate / {c}: runs at the matched budget on {', '.join(env_sets[c])} only, not on all"
+                         f" of {', '.join(common)}; left out")
+            continue
+        cr = matched_runs[matched_runs.config == c]
+        scores[c], n = score_matrix(cr, metric, common)
+        last = score_matrix(cr, "last", common)[0].mean()  # over the runs the scores use
+        aggregate[c] = {"envs": common, "n_envs": len(common), "runs_per_env": n, "last_success": last}
         if (cr.groupby("env_id").size() != n).any():
             unequal.setdefault(n, []).append(c)
     for n, cs in unequal.items():
@@ -300,8 +306,6 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
     for c, est in intervals(scores, aggregate_metrics, reps, seed).items():
         aggregate[c].update(estimates(est))
     aggregate = pd.DataFrame(aggregate).T
-    if aggregate.envs.map(tuple).nunique() > 1:
-        notes.append("aggregate: configs were not run on the same set of envs; compare aggregates with care")
 
     poi = []
     for x, y in labels.default_pairs(configs) if pairs is None else pairs:
@@ -459,8 +463,8 @@ def render_markdown(summary, image_prefix=None):
 
     agg = summary["aggregate"]
     cols = {"Config": agg.index, "Envs": agg.n_envs, "Runs/env": agg.runs_per_env, **_stat_columns(agg, what)}
-    text = "rliable aggregates over the runs of a config at each env's matched budget (median = median of per-env"
-    text += " means); runs/env:"
+    text = "rliable aggregates over the runs of a config at each env's matched budget, on one set of envs (the widest"
+    text += " a config has; configs not run on all of it are left out; median = median of per-env means); runs/env:"
     out += [f"{h} Aggregate across envs", "", text + " the runs used per env (the smallest count of the config).", ""]
     out += md_table(pd.DataFrame({**cols, "Last success": agg.last_success.map(F3)}))
     out += image("aggregate metrics", "aggregate_intervals.png")

@@ -175,6 +175,10 @@ def test_grouping_across_seeds_and_envs(tmp_path):
     agg = s["aggregate"].loc["HiER [HER]"]
     assert agg["n_envs"] == 2 and agg["runs_per_env"] == 3 and agg["mean"] == pytest.approx(0.7)
     assert agg["iqm"] == pytest.approx(scipy_stats.trim_mean([0.6, 0.7, 0.8] * 2, 0.25))
+    # one set of envs for all: TD3, run on PandaPush-v3 only, would sit beside configs scored on two envs
+    assert list(s["aggregate"].index) == ["Baseline [HER]", "HiER [HER]"]
+    td3 = "aggregate / TD3 HiER+ [HER]: runs at the matched budget on PandaPush-v3 only, not on all of PandaPush-v3,"
+    assert f"{td3} PandaSlide-v3; left out" in s["notes"]
     # default pairs: every config vs the Baseline with the same algo and components (none for TD3 here)
     (p,) = s["probability_of_improvement"]
     assert (p["x"], p["y"], p["envs"], p["p"]) == ("HiER [HER]", "Baseline [HER]", ["PandaPush-v3", "PandaSlide-v3"], 1)
@@ -210,7 +214,7 @@ def test_aggregate_median_is_median_of_env_means_and_unequal_counts(tmp_path):
     assert a["og"] == pytest.approx(1 - np.mean([0.1, 0.3, 0.5, 0.5, 0.9, 1.0]))
     assert a["last_success"] == pytest.approx(np.mean([0.05, 0.15, 0.25, 0.25, 0.45, 0.5]))  # the same 6 runs
     assert any("unequal run counts across envs, the first 2 runs" in n for n in s["notes"])
-    for env, vals in (("A-v0", [0.2, 0.4]), ("B-v0", [0.6, 0.6, 0.6])):  # HiER [HER]: also 2 runs per env
+    for env, vals in (("A-v0", [0.2, 0.4]), ("B-v0", [0.6, 0.6, 0.6]), ("C-v0", [0.7, 0.8])):  # also 2 runs per env
         write_seeds(tmp_path / "h", env, vals, env_id=env, hier=True)
     notes = [n for n in summarize(tmp_path)["notes"] if "unequal run counts" in n]
     one = "aggregate / Baseline [HER], HiER [HER]: unequal run counts across envs, the first 2 runs (by seed) of each"

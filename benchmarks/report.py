@@ -272,7 +272,7 @@ def build_summary(evals, metric="best", reps=2000, seed=0, pairs=None, notes=())
         table = tables[env]
         if (er.last_step != budget).any():
             table = score_table(at_budget[-1], metric, reps, seed)
-            matched[env] = {"budget": budget, "n_left_out": len(short), "table": table, "set_by": among, "left_out": []}
+            matched[env] = {"budget": budget, "table": table, "set_by": among, "left_out": []}  # left out: short runs
             for r in er[er.run.isin(short)].itertuples():
                 left_out = f"left out of the matched-budget table ({r.last_step:,} of {budget:,} steps)"
                 why.setdefault(r.run, []).append(left_out)
@@ -455,7 +455,7 @@ def render_markdown(summary, image_prefix=None):
         out += [f"{h} {env}", "", *_env_table(summary["envs"][env], what)]
         m = summary["matched"].get(env)
         if m:
-            cut = f"later evaluations and {m['n_left_out']} shorter run(s) left out"
+            cut = f"later evaluations and {len(m['left_out'])} shorter run(s) left out"
             out += ["", f"At the matched budget of {m['budget']:,} steps (the largest step that a run of every config"]
             out[-1] += f" of {env}{' that the paper reports' if m['set_by'] else ''} has reached; {cut}):"
             out += ["", *_env_table(m["table"], what)]

@@ -681,7 +681,7 @@ def test_matched_budget_leaves_out_a_run_that_has_just_started(tmp_path):
     write_run(tmp_path, "h/s0", [0.2, 0.4, 0.5], seed=0, hier=True, finished=False)
     s = summarize(tmp_path)
     m = s["matched"]["PandaSlide-v3"]
-    assert m["budget"] == 3000 and m["n_left_out"] == 1 and m["table"].loc["Baseline [HER]", "seeds"] == [0, 1]
+    assert m["budget"] == 3000 and len(m["left_out"]) == 1 and m["table"].loc["Baseline [HER]", "seeds"] == [0, 1]
     assert m["table"].loc["Baseline [HER]", "mean"] == pytest.approx(0.25)
     assert m["table"].loc["HiER [HER]", "mean"] == pytest.approx(0.5)
     assert entry(s, "Baseline [HER]")["n_runs"] == 3  # the full table keeps it
@@ -701,7 +701,7 @@ def test_an_ablation_under_way_does_not_cut_the_paper_configs_budget(tmp_path):
     write_run(tmp_path, "h/s2", [0.1, 0.2, 0.6], seed=2, hier=True, finished=False)  # under way: left out
     s = summarize(tmp_path)
     m = s["matched"]["PandaSlide-v3"]
-    assert m["budget"] == 4000 and m["set_by"] == ["Baseline [HER]", "HiER [HER]"] and m["n_left_out"] == 3
+    assert m["budget"] == 4000 and m["set_by"] == ["Baseline [HER]", "HiER [HER]"] and len(m["left_out"]) == 3
     assert list(m["table"].index) == ["Baseline [HER]", "HiER [HER]"]
     assert m["table"].loc["HiER [HER]", "seeds"] == [0, 1]
     pc, rows, _ = _pc(s)

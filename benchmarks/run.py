@@ -574,13 +574,17 @@ def evaluations(run_dir):
 
 def export(runs, results, script_dir, dest):
     """--export: each existing run's EXPORTED files into dest/<run name>/, with machine-free paths; a line per run.
-    A run that has fewer evaluations than its copy in dest (started again: its checkpoint was lost) keeps that copy."""
+    A run without an evaluation yet is skipped; one that has fewer evaluations than its copy in dest (started again:
+    its checkpoint was lost) keeps that copy."""
     results = os.path.abspath(results)
     exported = []
     for run in [run for run in runs if os.path.isdir(run.run_dir)]:
         (n, step), (n_dest, step_dest) = evaluations(run.run_dir), evaluations(os.path.join(dest, run.name))
         if n_dest > n:
             print(f"kept {run.name} in {dest}: it has {n_dest} evaluations (to global_step {step_dest}), the run {n}")
+            continue
+        if n == 0:
+            print(f"skipped {run.name}: no evaluation yet")
             continue
         exported.append(run)
         os.makedirs(os.path.join(dest, run.name), exist_ok=True)

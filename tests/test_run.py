@@ -539,6 +539,13 @@ def test_export_copies_what_describes_the_runs_with_machine_free_paths(tmp_path,
     assert lines[1:] == [f"kept {under_way.name} in out/runs: it has 2 evaluations (to global_step 2000), the run 0",
                          "1 of 3 runs exported to out/runs"]
     assert (out / under_way.name / "eval.csv").read_text().endswith("2000,0.5,-30.0,40.0\n")
+    # a run just started (no evaluation yet, no copy in dest) is not exported: every exported eval.csv has a row
+    run.write_config(absent)
+    (results / absent.name / "eval.csv").write_text("global_step,success_rate,mean_return,mean_length\n")
+    capsys.readouterr()
+    assert run.main(argv + ["--export", "out/runs"]) == 0
+    assert f"skipped {absent.name}: no evaluation yet" in capsys.readouterr().out.splitlines()
+    assert not (out / absent.name).exists()
 
 
 STEPS = textwrap.dedent("""

@@ -84,9 +84,9 @@ if len(sys.argv) > 3:
     for k in [k for k in sorted(size) if size[k] <= h["size"]]:
         admitted = np.flatnonzero((ends >= size.get(k - 1, 0)) & (ends < size[k]))
         tail = admitted[len(admitted) - min(len(admitted), round(100 * success[k * EVAL_FREQ])):]
-        lam_k = -50 + min(k, 40)
+        lam_k = round(ours.update_lambda(k * EVAL_FREQ))  # an integer at every evaluation (part 1)
         at_eval = int((R[tail] == lam_k).sum())
-        in_training = int((R[admitted] == -10).sum()) - at_eval if k > 40 else 0
+        in_training = int((R[admitted] == lam_k).sum()) - at_eval if (k - 1) * EVAL_FREQ >= ours.lambda_z_sat * T else 0
         total += (len(admitted), at_eval, in_training)
         print(f"  {k}: {len(admitted)}; {at_eval}, {in_training}")
     print(f"in all: {total[0]} episodes admitted; at most refused by ours: {total[1]} at the evaluations, "

@@ -24,6 +24,7 @@ import itertools
 import json
 import logging
 import os
+import platform
 import re
 import shlex
 import shutil
@@ -46,6 +47,7 @@ FETCH = ["FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4"]
 MAZES = ["PointMaze-Wall-v3", "PointMaze-S-v3"]
 SLIDE = ["PandaSlide-v3"]
 PAPER_BUDGET = {"total_timesteps": 500_000, "eval_freq": 10_000, "eval_episodes": 100, "seeds": list(range(1, 11))}
+PACKAGES = ("torch", "numpy", "gymnasium", "gymnasium-robotics", "mujoco", "pybullet", "panda-gym")  # config.json
 EXPORTED = ("eval.csv", "args.json", "config.json", "summary.json")  # --export: no checkpoint, log, events or lock
 
 # ----------------------------------------------------------------------------- presets
@@ -182,16 +184,33 @@ def run_flags(command):
     return flags
 
 
+def machine(python):
+    """This machine's CPU model and usable cores, and the versions of PACKAGES in the run's interpreter ``python``:
+    a seed repeats its run bit for bit only where these are the same."""
+    cpu = platform.processor() or platform.machine()
+    with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
+        cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+    code = "import importlib.metadata as m, json; print(json.dumps([(d.name, d.version) for d in m.distributions()]))"
+    found = {}  # a package that the interpreter lacks (or an interpreter that fails) is null
+    with contextlib.suppress(OSError, ValueError, TypeError):
+        out = subprocess.run([python, "-c", code], capture_output=True, text=True)
+        found = {re.sub(r"[-_.]+", "-", str(name)).lower(): version for name, version in json.loads(out.stdout)}
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {"cpu": cpu, "cores": cores, "packages": {p: found.get(p) for p in PACKAGES}}
+
+
 def write_config(run):
-    """config.json: what the report needs to name the run, and the commit of each code that ran a part of it."""
+    """config.json: what the report needs to name the run, and the commit of each code and the machine that ran a
+    part of it (a new entry at each launch that differs from the last)."""
     os.makedirs(run.run_dir, exist_ok=True)
     path = os.path.join(run.run_dir, "config.json")
-    commits = read_json(path).get("commits", [])
-    commit = script_commit(run.script)
-    if commits[-1:] != [commit]:
-        commits.append(commit)
+    old = read_json(path)
+    commits, machines = old.get("commits", []), old.get("machines", [])
+    for seen, now in ((commits, script_commit(run.script)), (machines, machine(run.command[0]))):
+        if seen[-1:] != [now]:
+            seen.append(now)
     config = {"config": run.config.label, "script": os.path.basename(run.script), "env_id": run.env_id}
-    config.update(seed=run.seed, commits=commits, command=list(run.command))
+    config.update(seed=run.seed, commits=commits, machines=machines, command=list(run.command))
     with open(path + ".tmp", "w") as f:
         json.dump(config, f, indent=2)
     os.replace(path + ".tmp", path)

@@ -548,6 +548,28 @@ def test_export_copies_what_describes_the_runs_with_machine_free_paths(tmp_path,
     assert not (out / absent.name).exists()
 
 
+def test_config_records_the_machine_of_each_launch(tmp_path, monkeypatch):
+    """config.json's machines: the CPU, its cores and the run interpreter's versions, a new entry only when they
+    change between launches (a run resumed on another machine or packages)."""
+    import importlib.metadata
+
+    argv = ["--env-ids", "PandaPush-v3", "--configs", "Baseline", "--seeds", "1", "--results", str(tmp_path)]
+    (r,) = run.grid_from_args(run.parse_args(argv)[1])
+    run.write_config(r)
+    run.write_config(r)  # a resume on the same machine adds nothing
+    (entry,) = json.load(open(os.path.join(r.run_dir, "config.json")))["machines"]
+    assert entry["cores"] >= 1 and entry["cpu"]
+    assert entry["packages"]["numpy"] == importlib.metadata.version("numpy")
+    assert entry["packages"]["torch"] == importlib.metadata.version("torch")
+    assert list(entry["packages"]) == list(run.PACKAGES)
+    monkeypatch.setattr(run, "PACKAGES", ("numpy", "no-such-package"))
+    run.write_config(r)  # other packages: a second entry; one the interpreter lacks is null
+    machines = json.load(open(os.path.join(r.run_dir, "config.json")))["machines"]
+    assert machines[0] == entry and machines[1]["packages"] == {"numpy": entry["packages"]["numpy"],
+                                                                 "no-such-package": None}
+    assert run.machine(str(tmp_path / "no-python"))["packages"] == {"numpy": None, "no-such-package": None}
+
+
 STEPS = textwrap.dedent("""
     import json, os, sys, time
     argv = sys.argv[1:]

@@ -112,11 +112,12 @@ class Run:
             for f in glob.glob(os.path.join(glob.escape(self.run_dir), path)):
                 os.remove(f)
 
-    def prepare(self, state):
-        """Before a launch: a fresh run's folder cleared (clear_partial), config.json written."""
+    def prepare(self, state, here=True):
+        """Before a launch: a fresh run's folder cleared (clear_partial), config.json written (here=False: the run
+        is launched elsewhere, from a printed command, so config.json gets no machine entry)."""
         if state == "fresh":
             self.clear_partial()
-        write_config(self)
+        write_config(self, here)
 
     def argv(self, state):
         return list(self.command) + (["--resume", self.checkpoint] if state == "resume" else [])
@@ -199,16 +200,19 @@ def machine(python):
     return {"cpu": cpu, "cores": cores, "packages": {p: found.get(p) for p in PACKAGES}}
 
 
-def write_config(run):
-    """config.json: what the report needs to name the run, and the commit of each code and the machine that ran a
-    part of it (a new entry at each launch that differs from the last)."""
+def write_config(run, here=True):
+    """config.json: what the report needs to name the run, and the commit of each code and (``here``: the run is
+    launched on this machine) the machine that ran a part of it, a new entry when it differs from the last."""
     os.makedirs(run.run_dir, exist_ok=True)
     path = os.path.join(run.run_dir, "config.json")
     old = read_json(path)
     commits, machines = old.get("commits", []), old.get("machines", [])
-    for seen, now in ((commits, script_commit(run.script)), (machines, machine(run.command[0]))):
-        if seen[-1:] != [now]:
-            seen.append(now)
+    commit = script_commit(run.script)
+    if commits[-1:] != [commit]:
+        commits.append(commit)
+    now = machine(run.command[0]) if here else None
+    if now is not None and machines[-1:] != [now]:
+        machines.append(now)
     config = {"config": run.config.label, "script": os.path.basename(run.script), "env_id": run.env_id}
     config.update(seed=run.seed, commits=commits, machines=machines, command=list(run.command))
     with open(path + ".tmp", "w") as f:
@@ -646,7 +650,7 @@ def main(argv=None):
     if args.print_commands:
         for run in todo:
             if not args.dry_run:
-                run.prepare(states[run])
+                run.prepare(states[run], here=False)
             print(shlex.join(["env", "OMP_NUM_THREADS=1", "MKL_NUM_THREADS=1", *run.argv(states[run])]))
         return 0
     counts = collections.Counter(states.values())

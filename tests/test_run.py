@@ -266,6 +266,7 @@ def test_print_commands_parse_back_to_the_argv(tmp_path, capsys):
     saved = json.load(open(results / name / "config.json"))
     assert saved["config"] == "HiER+ [HER]" and saved["script"] == "sac_hier.py" and saved["seed"] == 7
     assert saved["command"] == shlex.split(lines[0])[3:]
+    assert saved["machines"] == []  # printed commands run elsewhere: no machine is known here
 
     # a finished run is left out, a checkpointed one resumes
     (results / name / "summary.json").write_text("{}")

@@ -1,0 +1,59 @@
+"""The early phase of PandaSlide-v3 HiER [HER] (T = 5e5): evaluation success and B_hier rows at each of the first
+evaluations, our runs against the authors' code, from each run's TensorBoard events.
+
+    python benchmarks/results/authors-checks/early_phase.py --ours <run folder> ... --authors <logs/<name>> ...
+
+Ours: run folders of sac_hier.py (eval.csv, and events.out.tfevents.* with hier/buffer_size logged every 1,000
+steps), read at global_step k * 1e4. The authors': logs/<name> folders of their runs (TensorBoard runs under
+<n>/runs/, one per start of a resumed run), read at their t = k * 1e4 - 1, where they evaluate and log (their loop
+counts t from 0). B_hier rows after each evaluation: both codes offer the evaluation episodes to B_hier first.
+"""
+
+import argparse
+import glob
+import os
+import warnings
+
+import pandas as pd
+from tensorboard.backend.event_processing import event_accumulator
+
+warnings.simplefilter("ignore")  # TensorBoard's notes on a missing TensorFlow
+
+
+def scalars(paths, tag):
+    """{step: value} of ``tag`` over the event files ``paths`` (a later file wins a step)."""
+    values = {}
+    for path in sorted(paths):
+        events = event_accumulator.EventAccumulator(path, size_guidance={"scalars": 0})
+        events.Reload()
+        if tag in events.Tags()["scalars"]:
+            values.update({e.step: e.value for e in events.Scalars(tag)})
+    return values
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--ours", nargs="+", required=True, metavar="RUN_DIR")
+    p.add_argument("--authors", nargs="+", required=True, metavar="LOG_DIR")
+    p.add_argument("--evals", type=int, default=6, help="the first evaluations to show (default: %(default)s)")
+    a = p.parse_args()
+    rows = []
+    for d in a.ours:
+        success = pd.read_csv(os.path.join(d, "eval.csv")).set_index("global_step").success_rate.to_dict()
+        rows_hier = scalars(glob.glob(os.path.join(d, "events.out.tfevents.*")), "hier/buffer_size")
+        for k in range(1, a.evals + 1):
+            rows.append(("ours", os.path.basename(d), k * 10_000, success.get(k * 10_000), rows_hier.get(k * 10_000)))
+    for d in a.authors:
+        events = glob.glob(os.path.join(d, "*", "runs", "events.out.tfevents.*"))
+        success, rows_hier = scalars(events, "eval/success_rate"), scalars(events, "hier/buffer_size")
+        for k in range(1, a.evals + 1):
+            t = k * 10_000 - 1
+            rows.append(("authors' code", os.path.basename(d), k * 10_000, success.get(t), rows_hier.get(t)))
+    df = pd.DataFrame(rows, columns=["code", "run", "step", "eval success", "B_hier rows"])
+    for what in ("eval success", "B_hier rows"):
+        print(f"{what} after the evaluation at each step:")
+        print(df.pivot(index=["code", "run"], columns="step", values=what).to_string(), end="\n\n")
+
+
+if __name__ == "__main__":
+    main()

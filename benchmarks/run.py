@@ -47,7 +47,7 @@ FETCH = ["FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4"]
 MAZES = ["PointMaze-Wall-v3", "PointMaze-S-v3"]
 SLIDE = ["PandaSlide-v3"]
 PAPER_BUDGET = {"total_timesteps": 500_000, "eval_freq": 10_000, "eval_episodes": 100, "seeds": list(range(1, 11))}
-PACKAGES = ("torch", "numpy", "gymnasium", "gymnasium-robotics", "mujoco", "pybullet", "panda-gym")  # config.json
+PACKAGES = ("torch", "numpy", "gymnasium", "gymnasium-robotics", "mujoco", "pybullet", "panda-gym")  # in config.json
 EXPORTED = ("eval.csv", "args.json", "config.json", "summary.json")  # --export: no checkpoint, log, events or lock
 
 # ----------------------------------------------------------------------------- presets
@@ -193,8 +193,8 @@ def machine(python):
         cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
     code = "import importlib.metadata as m, json; print(json.dumps([(d.name, d.version) for d in m.distributions()]))"
     found = {}  # a package that the interpreter lacks (or an interpreter that fails) is null
-    with contextlib.suppress(OSError, ValueError, TypeError):
-        out = subprocess.run([python, "-c", code], capture_output=True, text=True)
+    with contextlib.suppress(OSError, ValueError, TypeError, subprocess.TimeoutExpired):
+        out = subprocess.run([python, "-c", code], capture_output=True, text=True, timeout=60)
         found = {re.sub(r"[-_.]+", "-", str(name)).lower(): version for name, version in json.loads(out.stdout)}
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return {"cpu": cpu, "cores": cores, "packages": {p: found.get(p) for p in PACKAGES}}

@@ -4,6 +4,7 @@ committed runs, and those runs exist."""
 import glob
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -48,6 +49,27 @@ def test_committed_grid_runs_name_their_commit_and_no_machine_path():
         assert config["commits"] and all(len(c.split()[0]) == 40 for c in config["commits"]), path
         assert not [a for a in config["command"] if os.path.isabs(a)], path
         assert not os.path.isabs(json.load(open(os.path.join(os.path.dirname(path), "args.json")))["runs_dir"]), path
+
+
+# a path under a machine's home, work or mount folders, not inside a longer word or a relative path
+MACHINE_PATH = re.compile(r"(?<![\w.~-])/(?:work|root|home|Users|mnt|scratch|opt|data)/")
+
+
+def test_no_committed_file_holds_a_machine_path():
+    try:
+        files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout")
+    found = []
+    for name in files.splitlines():
+        if name == "tests/test_committed_results.py":  # MACHINE_PATH itself
+            continue
+        try:
+            text = open(os.path.join(ROOT, name), encoding="utf-8").read()
+        except (UnicodeDecodeError, IsADirectoryError):  # figures; a submodule
+            continue
+        found += [f"{name}: {m.group(0)}" for m in MACHINE_PATH.finditer(text)]
+    assert not found, found
 
 
 def test_side_by_side_sources_are_the_ones_docs_quote():

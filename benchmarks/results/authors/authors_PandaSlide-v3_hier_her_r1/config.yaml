@@ -114,7 +114,7 @@ eval:
   freq: 10000.0
   num_episodes: 100
 general:
-  current_dir: /work/grid/authors/code
+  current_dir: .
   demodir: demos
   exp_name: authors_PandaSlide-v3_hier_her_r1
   init_weights:

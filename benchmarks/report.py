@@ -619,7 +619,8 @@ def write_json(path, obj):
 def side_by_side(sources, reps, seed):
     """Per (env, config) with runs of the reference (1st name), at matched budget, the IQMs of ``sources``
     ([(name, folder)]; a name given twice pools its folders, a folder given twice counts once) and whether they
-    agree with the reference."""
+    agree with the reference; where the matched budget leaves runs out, a second entry (``every_run``) scores all
+    runs up to the step each of them reached."""
     sources = dict.fromkeys((name, os.path.abspath(root)) for name, root in sources)
     names = list(dict.fromkeys(name for name, _ in sources))
     evals = pd.concat([load_runs([root], need="config.json")[0].assign(source=name) for name, root in sources])
@@ -627,25 +628,35 @@ def side_by_side(sources, reps, seed):
     for (env, config), ev in evals.groupby(["env_id", "config"]):
         if names[0] not in set(ev.source):
             continue
-        cut, budget, short = at_matched_budget(ev, "source")
+        _, budget, short = at_matched_budget(ev, "source")
         source_of, last = ev.groupby("run").source.first(), ev.groupby("run").global_step.max()
-        left_out = [f"{source_of[r]}: {os.path.basename(r)} (evaluated up to {last[r]:,})" for r in short]
-        runs = per_run(cut).join(source_of, on="run")
-        rows = {}
-        for name in [n for n in names if n in set(runs.source)]:
-            g = runs[runs.source == name]
-            est = intervals({k: g[[k]].to_numpy() for k in SIDE_SCORES}, metrics.aggregate_iqm, reps, seed)
-            rows[name] = {"n_runs": len(g), **{k + s: e[i, 0] for k, e in est.items() for i, s in enumerate(CI)}}
-        ref = rows.get(names[0])
-        for name, row in rows.items():
-            row["agrees"] = None if ref is None or name == names[0] else all(_overlap(row, ref, k) for k in SIDE_SCORES)
-        entries.append(dict(env_id=env, config=config, budget=budget, rows=rows, left_out=left_out, evals=cut))
+        scopes = [(budget, short)] + ([(int(last.min()), [])] if short else [])
+        for i, (budget, short) in enumerate(scopes):
+            cut = ev[(ev.global_step <= budget) & ~ev.run.isin(short)]
+            rows = side_rows(per_run(cut).join(source_of, on="run"), names, reps, seed)
+            left_out = [f"{source_of[r]}: {os.path.basename(r)} (evaluated up to {last[r]:,})" for r in short]
+            entries.append(dict(env_id=env, config=config, budget=budget, every_run=i > 0, rows=rows,
+                                left_out=left_out, evals=cut))
     return {"sources": names, "entries": entries}
+
+
+def side_rows(runs, names, reps, seed):
+    """Per name of ``names`` with runs in ``runs`` (per_run's rows with their source): its runs, the IQMs of
+    SIDE_SCORES with CIs and whether they agree with the first name's."""
+    rows = {}
+    for name in [n for n in names if n in set(runs.source)]:
+        g = runs[runs.source == name]
+        est = intervals({k: g[[k]].to_numpy() for k in SIDE_SCORES}, metrics.aggregate_iqm, reps, seed)
+        rows[name] = {"n_runs": len(g), **{k + s: e[i, 0] for k, e in est.items() for i, s in enumerate(CI)}}
+    ref = rows.get(names[0])
+    for name, row in rows.items():
+        row["agrees"] = None if ref is None or name == names[0] else all(_overlap(row, ref, k) for k in SIDE_SCORES)
+    return rows
 
 
 def plot_side_by_side(side, out, reps, seed):
     """One learning-curve figure per (env, config): every source's mean success with its 95% bootstrap CI."""
-    for e in side["entries"]:
+    for e in [e for e in side["entries"] if not e["every_run"]]:  # an every_run entry: the same curves, shorter
         e["image"] = f"side_by_side_{_safe_name(e['env_id'])}_{_safe_name(e['config'])}.png"
         title = f"{e['env_id']}, {e['config']}: evaluation success rate (mean, 95% bootstrap CI)"
         plot_curves(e["evals"], "source", side["sources"], title, os.path.join(out, e["image"]), reps, seed)
@@ -661,10 +672,14 @@ def render_side_by_side(side, image_prefix=""):
             cols.update({f"IQM of {v} [95% CI]": _est(r, k)[0] for k, v in SIDE_SCORES.items()})
             cols[f"against {ref} (both CIs overlap)"] = "reference" if name == ref else verdict[r["agrees"]]
             rows.append(cols)
-    lines = md_table(pd.DataFrame(rows))
+    notes = []
     for e in side["entries"]:
         if e["left_out"]:
-            lines.append(f"- {e['env_id']} {e['config']}: left out (short of the budget): {'; '.join(e['left_out'])}")
+            notes.append(f"- {e['env_id']} {e['config']}: left out (short of the budget): {'; '.join(e['left_out'])}")
+        if e["every_run"]:
+            notes.append(f"- {e['env_id']} {e['config']}: the rows at {e['budget']:,} score every run, up to that step")
+    lines = md_table(pd.DataFrame(rows)) + ([""] + notes if notes else [])
+    for e in side["entries"]:
         if e.get("image"):
             lines += ["", f"![{e['env_id']} {e['config']} side by side]({image_prefix}{e['image']})"]
     return "\n".join(lines) + "\n"

@@ -765,9 +765,14 @@ def test_side_by_side_matched_budget_iqm_auc_and_agreement(tmp_path):
     again = [("ours", f"{ours}/"), ("authors' code", str(a))]  # folders given twice (as the CLI may) load once
     side = report.side_by_side(sources + again, reps=REPS, seed=0)
     assert side["sources"] == ["authors' code", "ours"]
-    (base,) = side["entries"]  # HiER+ [HER] has no run of the reference: no entry
-    assert (base["config"], base["budget"]) == ("Baseline [HER]", 3000)
+    base, every = side["entries"]  # HiER+ [HER] has no run of the reference: no entry
+    assert (base["config"], base["budget"], base["every_run"]) == ("Baseline [HER]", 3000, False)
     assert base["left_out"] == ["authors' code: short (evaluated up to 1,000)"]
+    # the run left out is scored with all the others up to the step every run reached (1000)
+    assert (every["budget"], every["every_run"], every["left_out"]) == (1000, True, [])
+    assert [every["rows"][n]["n_runs"] for n in side["sources"]] == [3, 3] and len(every["evals"]) == 6
+    assert every["rows"]["authors' code"]["best"] == pytest.approx((0.2 + 0.4 + 0.1) / 3)
+    assert every["rows"]["ours"]["best"] == pytest.approx((0.2 + 0.3 + 0.1) / 3) and every["rows"]["ours"]["agrees"]
     assert len(base["evals"]) == 5 * 3  # 2 + 3 runs of 3 evaluations, each loaded once
     ref, mine = base["rows"]["authors' code"], base["rows"]["ours"]
     assert ref["n_runs"] == 2 and mine["n_runs"] == 3 and ref["agrees"] is None
@@ -778,11 +783,15 @@ def test_side_by_side_matched_budget_iqm_auc_and_agreement(tmp_path):
     md = report.render_side_by_side(side)
     assert "| PandaPush-v3 | Baseline [HER] | authors' code | 2 | 3,000 | 0.850 [" in md and "| reference |" in md
     assert "| agrees |" in md and "HiER+ [HER]" not in md
+    assert "| PandaPush-v3 | Baseline [HER] | authors' code | 3 | 1,000 | 0.233 [" in md
+    assert md.endswith("(evaluated up to 1,000)\n- PandaPush-v3 Baseline [HER]: the rows at 1,000 score every run, "
+                       "up to that step\n")
     far = tmp_path / "far"
     write_export(far, "r1", [0.0, 0.0, 0.0])
     write_export(far, "r2", [0.0, 0.05, 0.0])
     side = report.side_by_side([("authors' code", str(a)), ("far", str(far))], reps=REPS, seed=0)
     assert side["entries"][0]["rows"]["far"]["agrees"] is False and "| differs |" in report.render_side_by_side(side)
+    assert len(side["entries"]) == 2 and side["entries"][1]["every_run"]  # the short run: scored at 1000
 
 
 def test_figure_names_keep_configs_apart():

@@ -628,11 +628,11 @@ def side_by_side(sources, reps, seed):
     for (env, config), ev in evals.groupby(["env_id", "config"]):
         if names[0] not in set(ev.source):
             continue
-        _, budget, short = at_matched_budget(ev, "source")
+        cut, budget, short = at_matched_budget(ev, "source")
         source_of, last = ev.groupby("run").source.first(), ev.groupby("run").global_step.max()
-        scopes = [(budget, short)] + ([(int(last.min()), [])] if short else [])
-        for i, (budget, short) in enumerate(scopes):
-            cut = ev[(ev.global_step <= budget) & ~ev.run.isin(short)]
+        every = int(last.min())
+        scopes = [(cut, budget, short)] + ([(ev[ev.global_step <= every], every, [])] if short else [])
+        for i, (cut, budget, short) in enumerate(scopes):
             rows = side_rows(per_run(cut).join(source_of, on="run"), names, reps, seed)
             left_out = [f"{source_of[r]}: {os.path.basename(r)} (evaluated up to {last[r]:,})" for r in short]
             entries.append(dict(env_id=env, config=config, budget=budget, every_run=i > 0, rows=rows,

@@ -630,8 +630,7 @@ def side_by_side(sources, reps, seed):
             continue
         cut, budget, short = at_matched_budget(ev, "source")
         source_of, last = ev.groupby("run").source.first(), ev.groupby("run").global_step.max()
-        every = int(last.min())
-        scopes = [(cut, budget, short)] + ([(ev[ev.global_step <= every], every, [])] if short else [])
+        scopes = [(cut, budget, short)] + ([at_matched_budget(ev, "run")] if short else [])  # every run: by run
         for i, (cut, budget, short) in enumerate(scopes):
             rows = side_rows(per_run(cut).join(source_of, on="run"), names, reps, seed)
             left_out = [f"{source_of[r]}: {os.path.basename(r)} (evaluated up to {last[r]:,})" for r in short]

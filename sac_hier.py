@@ -55,6 +55,7 @@ class Args:
     env_id: str = "PandaSlide-v3"  # the id of the goal-conditioned environment
     success_ends_episode: bool = True  # a success ends the episode, on every family (Fetch too; authors' runs)
     total_timesteps: int = 500_000  # total env steps of the experiment (T_total)
+    stop_at: Optional[int] = None  # end the run after this env step and its evaluation (schedules span T_total)
     buffer_size: int = 1_000_000  # the capacity of the standard replay buffer B_ser
     gamma: Optional[float] = None  # the discount factor gamma (default: 0.95; 1.0 on PointMaze, as in the paper)
     tau: float = 0.005  # target network polyak coefficient
@@ -118,7 +119,8 @@ class Args:
     ise_psi_max: float = 0.9  # psi_max of Eq. 7 (control-adaptive)
     ise_eval_w: int = 3  # control-adaptive: number of last eval success rates averaged in Eq. 7
     may_change_on_resume = ("resume eval_only checkpoint_freq runs_dir run_name threads cuda track wandb_project_name "
-                            "wandb_entity capture_video save_model log_freq progress_bar").split()  # placement, logging
+                            "wandb_entity capture_video save_model log_freq progress_bar "
+                            "stop_at").split()  # placement, logging, where a run ends
 
     def __post_init__(self):  # bad input exits naming the flag, before anything starts (components check their own)
         rules = ((">= 1", lambda v: v >= 1, "total_timesteps batch_size buffer_size hier_buffer_size update_every "
@@ -135,6 +137,8 @@ class Args:
         if self.env_id not in gym.registry:
             bad.append(f"--env-id {self.env_id!r} is not a registered environment (e.g. PandaSlide-v3, FetchSlide-v4, "
                        "PointMaze-S-v3, PointMaze-Wall-v3)")
+        if self.stop_at is not None and not 1 <= self.stop_at <= self.total_timesteps:
+            bad.append(f"--stop-at must be in [1, --total-timesteps {self.total_timesteps}], got {self.stop_at}")
         if self.eval_only and self.resume is None:
             bad.append("--eval-only needs --resume <checkpoint.pt>: the run whose policy it evaluates")
         if bad:
@@ -345,7 +349,8 @@ if __name__ == "__main__":
         with torch.no_grad():  # polyak averaging of the target critics
             torch._foreach_lerp_(targets, sources, args.tau)
         return td.detach().abs().mean(0), {"qf_loss": qf_loss.detach(), "actor_loss": actor_loss.detach(),
-                                           "qf_values": q.detach().mean(), "alpha": torch.as_tensor(alpha)}
+                                           "qf_values": q.detach().mean(), "log_pi": log_pi.detach().mean(),
+                                           "alpha": torch.as_tensor(alpha)}
 
     # TRY NOT TO MODIFY: --eval-only: watch the checkpoint's policy; no lock, no run file: a run training there goes on
     if args.eval_only:
@@ -427,7 +432,8 @@ if __name__ == "__main__":
     start_time = log_time = time.time()
     log_step, losses, need_reset, beta = start_step - 1, None, True, args.per_beta0
     bar = tqdm(total=args.total_timesteps, initial=start_step - 1, unit="step", disable=not args.progress_bar)
-    for global_step in range(start_step, args.total_timesteps + 1):
+    last_step = args.total_timesteps if args.stop_at is None else args.stop_at  # --stop-at cuts the run
+    for global_step in range(start_step, last_step + 1):
         if need_reset:  # Algorithm 1 lines 6 and 21: s <- mu_0(c_j)
             if args.ise != "none":
                 env.set_c(ise.c)
@@ -479,7 +485,7 @@ if __name__ == "__main__":
                 bad = [k for k, v in losses.items() if not torch.isfinite(v)] or ["a loss of this update phase"]
                 sys.exit(f"error: non-finite {', '.join(bad)} by global_step={global_step}; the last checkpoint stays")
 
-        if global_step % args.eval_freq == 0 or global_step == args.total_timesteps:  # Algorithm 1 lines 32-34; the end
+        if global_step % args.eval_freq == 0 or global_step == last_step:  # Algorithm 1 lines 32-34; the end
             row = [global_step, *evaluate(actor, eval_env, args.eval_episodes, success_key, rngs["eval"], eval_episode,
                                           b_hier if args.hier_include_eval else None, global_step)]
             stats["last_eval"] = row[1]
@@ -528,9 +534,9 @@ if __name__ == "__main__":
 
     wall = time.time() - start_time
     with open(os.path.join(run_dir, "summary.json"), "w") as f:  # null where no evaluation ran: strict JSON
-        json.dump({"global_step": args.total_timesteps, "best_success_rate": stats["best_eval"],
+        json.dump({"global_step": last_step, "best_success_rate": stats["best_eval"],
                    "last_success_rate": stats["last_eval"], "episodes": stats["ep_count"],
-                   "wall_time_s": wall, "sps": (args.total_timesteps - start_step + 1) / wall}, f, indent=2)
+                   "wall_time_s": wall, "sps": (last_step - start_step + 1) / wall}, f, indent=2)
     if args.save_model:
         model = (actor.state_dict(), qf.state_dict())
         torch.save(model, os.path.join(run_dir, f"{args.exp_name}.cleanrl_model"))

@@ -320,7 +320,7 @@ class Episode:
         return self.n
 
     def her_eligible(self, truncated: bool, only_truncated: bool = True, min_move: float = 0.01) -> bool:
-        """Whether HER relabels this episode (the authors' protocol, SPEC section 7): with ``only_truncated``,
+        """Whether HER relabels this episode (the authors' protocol): with ``only_truncated``,
         only an episode that ended by the time limit (``truncated``), not a terminated (successful) one; and
         only if the achieved goal moved more than ``min_move`` in the x-y plane between the observations of
         the first and the last step (as the authors compare them; ``min_move`` 0: no state check)."""
@@ -408,7 +408,7 @@ class HighlightBuffer(ReplayBuffer):
         self.lambda_z_sat, self.lambda_profile = float(lambda_z_sat), lambda_profile
         self.ama_lambda0, self.ama_lambda_max = float(ama_lambda0), float(ama_lambda_max)
         self.ama_m = float(ama_m)
-        self.returns = Window(ama_w)  # R_{j-1}, ..., R_{j-w} of the previous training episodes
+        self.returns = Window(ama_w)  # Eq. 3: R_{j-1}, ..., R_{j-w} of the previous training episodes (ama only)
         self.xi_mode, self.xi_alpha = xi_mode, float(xi_alpha)
         self.xi_min, self.xi_max = float(xi_min), float(xi_max)
         self.xi = float(xi)
@@ -433,14 +433,16 @@ class HighlightBuffer(ReplayBuffer):
             self.lam = self.ama_lambda0  # Eq. 3: lambda_0 while j <= w
         return self.lam
 
-    def store_episode(self, transitions: tuple, R: float, global_step: int) -> bool:
-        """Alg. 1 lines 15-18: store the episode iff R > lambda_j; return whether stored."""
+    def store_episode(self, transitions: tuple, R: float, global_step: int, training: bool = True) -> bool:
+        """Alg. 1 lines 15-18: store the episode iff R > lambda_j; return whether stored. An evaluation episode
+        (``training=False``, offered with --hier-include-eval) may be stored but is not one of Eq. 3's episodes j."""
         stored = R > self.update_lambda(global_step)  # strictly greater
         self.offered += 1
         if stored:
             self.add(*transitions)
             self.admitted += 1
-        self.returns.append(R)
+        if training and self.lambda_mode == "ama":  # Eq. 3's window: every training episode's R, admitted or not
+            self.returns.append(R)
         return bool(stored)
 
     def n_hier(self, batch_size: int) -> int:

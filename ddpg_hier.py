@@ -97,7 +97,7 @@ class Args:
     hier_ama_lambda0: Optional[float] = None  # lambda_0 of Eq. 3, used until w returns are seen (default: -H)
     hier_ama_lambda_max: Optional[float] = None  # lambda_max of Eq. 3 (default: -H/5)
     hier_ama_m: float = 10.0  # M of Eq. 3: constant shift over the mean return
-    hier_ama_w: int = 20  # w of Eq. 3: window of episode returns
+    hier_ama_w: int = 20  # w of Eq. 3: window of training episode returns
     hier_xi_mode: Optional[Literal["fix", "prioritized"]] = None  # xi: fix or Eq. 4 (default: Eq. 4 with PER)
     hier_xi: float = 0.5  # Z_xi: share of the batch sampled from B_hier (fix mode, and the start of prioritized)
     hier_xi_alpha: float = 0.95  # alpha_p of Eq. 4: how much prioritization is used
@@ -209,7 +209,7 @@ def evaluate(actor, eval_env, n_episodes, success_key, rng, episode, b_hier=None
                         next_o["observation"], next_o["achieved_goal"], terminated)
             o, done = next_o, terminated or truncated
         if b_hier is not None:
-            b_hier.store_episode(episode.transitions(), episode.ret, global_step)  # lambda < R, as in training
+            b_hier.store_episode(episode.transitions(), episode.ret, global_step, training=False)  # lambda < R
         results.append((float(info[success_key]), episode.ret, len(episode)))
         episode.clear()
     return tuple(float(x) for x in np.mean(results, axis=0))

@@ -446,6 +446,20 @@ def test_lambda_ama_matches_hand_computed_sequence():
     assert len(buf) == 2 * sum(expected_stored)
 
 
+def test_lambda_ama_window_holds_training_returns_only():
+    """Eq. 3 averages the returns of the previous episodes j of training: an evaluation episode offered to B_hier
+    (--hier-include-eval) may be stored, but its return does not enter the window."""
+    buf = hier(lambda_mode="ama", ama_lambda0=-50, ama_lambda_max=-10, ama_m=10, ama_w=2)
+    ep = make_episode(T=2)
+    assert buf.store_episode(ep.transitions(), -40.0, 0, training=False) is True  # eval: stored, not in the window
+    for R in (-45.0, -35.0):
+        buf.store_episode(ep.transitions(), R, 0)
+    assert buf.store_episode(ep.transitions(), -5.0, 0, training=False) is True
+    assert buf.returns.state_dict()["values"] == [-45.0, -35.0]
+    assert buf.lam == 10 - 40.0  # M + the mean of the two training returns
+    assert buf.offered == 4 and len(buf) == 2 * 4
+
+
 def test_store_episode_requires_strictly_greater_return():
     buf = hier(lambda_mode="fix", lambda_fix=-20.0)
     ep = make_episode(T=3)

@@ -3,18 +3,35 @@
 parsed into its canonical Config and the scripts' flags. The grammar: docs/reproducing.md#config-labels.
 """
 
+import os
 import re
-from dataclasses import dataclass
+import sys
+import typing
+from dataclasses import dataclass, fields
+
+sys.path.append(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root: the agents
+from sac_hier import Args  # noqa: E402  (the one source of the flags' choices and defaults)
 
 # canonical name: (hier, ise), in the paper's table order
 ALGORITHMS = {"Baseline": (False, False), "HiER": (True, False), "ISE": (False, True), "HiER+": (True, True)}
 AGENTS = ("sac", "td3", "ddpg")  # report order; SAC labels carry no prefix
 COMPONENTS = ("HER", "PER")
-LAMBDA_MODES = ("fix", "predefined", "ama")
-XI_MODES = ("fix", "prioritized")
-ISE_MODES = ("predefined", "self-paced", "control", "control-adaptive")
-DEFAULT_LAMBDA_FIX = -20.0  # the scripts' --hier-lambda-fix
-DEFAULT_XI = 0.5  # the scripts' --hier-xi
+FLAGS = {f.name: f for f in fields(Args)}
+
+
+def choices(name):
+    """The values the scripts' Args allow for a Literal flag (Optional[Literal[...]] too)."""
+    kind = FLAGS[name].type
+    if typing.get_origin(kind) is typing.Union:  # Optional[Literal[...]]
+        kind = typing.get_args(kind)[0]
+    return typing.get_args(kind)
+
+
+LAMBDA_MODES = choices("hier_lambda_mode")
+XI_MODES = choices("hier_xi_mode")
+ISE_MODES = tuple(m for m in choices("ise") if m != "none")  # the curricula an ISE or HiER+ label may name
+DEFAULT_LAMBDA_FIX = FLAGS["hier_lambda_fix"].default
+DEFAULT_XI = FLAGS["hier_xi"].default
 # flags the label grammar or benchmarks/run.py sets: neither a raw option nor --extra may name them
 RESERVED = set(
     "her per hier ise hier-lambda-mode hier-lambda-fix hier-xi-mode hier-xi env-id seed total-timesteps eval-freq "

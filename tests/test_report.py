@@ -84,6 +84,17 @@ def entry(s, config, env="PandaSlide-v3"):
 # ----------------------------------------------------------------------------- labels
 
 
+def test_label_modes_and_defaults_are_the_components_and_scripts():
+    import buffers
+    import curriculum
+
+    labels = report.labels
+    assert (labels.LAMBDA_MODES, labels.XI_MODES) == (buffers.LAMBDA_MODES, buffers.XI_MODES)
+    assert ("none", *labels.ISE_MODES) == curriculum.ISE_MODES  # an ISE / HiER+ label names a curriculum
+    parsed = labels.parse_config("HiER [lambda=fix -20, xi=fix 0.5]")
+    assert parsed == labels.parse_config("HiER [lambda=fix, xi=fix]")  # the scripts' Z_lambda and Z_xi drop out
+
+
 @pytest.mark.parametrize(
     "her,per,hier,ise,expected",
     [

@@ -1,7 +1,7 @@
 """B_hier admission, PandaSlide-v3 HiER [HER] at T = 5e5 (lambda predefined -50 -> -10, z_sat 0.8): ours against
 the authors', and what the difference weighs in a run of the authors' code.
 
-    python benchmarks/results/authors-checks/hier_admission.py <dest>/code [<run folder> <logs/<name>>]
+    python -m benchmarks.authors_checks.hier_admission <dest>/code [<run folder> <logs/<name>>]
 
 1. Both codes' own classes (our HighlightBuffer with its defaults; their predefinedHiER with the config.yaml that
    their run authors_PandaSlide-v3_hier_her_r1 read, under benchmarks/results/authors/) decide on every return R
@@ -23,9 +23,8 @@ import sys
 import numpy as np
 import yaml
 
-ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..")
-sys.path.insert(0, ROOT)
-sys.path.insert(0, sys.argv[1])
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, sys.argv[1])  # the authors' code, given on the command line
 from rltrain.algos.hier.predefinedHiER import predefinedHiER  # noqa: E402
 
 import buffers  # noqa: E402

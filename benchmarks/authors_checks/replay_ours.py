@@ -1,10 +1,9 @@
 """Our replay path on the episodes replay_authors.py saved: Episode, her_eligible, her_transitions, ReplayBuffer
 (the sac_hier.py defaults: HER final, k = 4, only truncated episodes, min move 0.01); compares the two buffers.
 
-    python benchmarks/results/authors-checks/replay_ours.py authors.pkl
+    python -m benchmarks.authors_checks.replay_ours authors.pkl   # from the repository root
 """
 
-import os
 import pickle
 import sys
 
@@ -12,9 +11,8 @@ import gymnasium as gym
 import numpy as np
 import panda_gym  # noqa: F401
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", ".."))
-import buffers  # noqa: E402
-import curriculum  # noqa: E402
+import buffers
+import curriculum
 
 theirs = pickle.load(open(sys.argv[1], "rb"))
 compute_reward, compute_terminated, _ = curriculum.goal_env_functions(gym.make("PandaPush-v3"), True)

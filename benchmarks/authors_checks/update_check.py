@@ -1,13 +1,14 @@
 """The SAC update of a script against the authors' Agent.update, from the same weights on the same batches.
 
-    python benchmarks/results/authors-checks/update_check.py <dest>/code authors.pkl [script]
+    python -m benchmarks.authors_checks.update_check <dest>/code authors.pkl [script]
 
 ``<dest>/code``: the authors' code (its ``rltrain`` package is imported; it needs only torch, numpy and scipy);
 ``authors.pkl``: the rows replay_authors.py stored (batches are drawn from them); ``script``: the agent file whose
 Actor, SoftQNetwork and ``update`` run (default: the repository's sac_hier.py; the ``update`` closure's source is
-taken from the file and run as it is). Both start from the authors' initial weights, copied into ours, and draw the
-policy noise from one torch generator state each update; the printout is the largest |difference| of the
-parameters and the losses after 1, 2, 5, 10, 100 and 500 updates.
+taken from the file and run as it is; it imports this repository's buffers.py and curriculum.py). Both start from
+the authors' initial weights, copied into ours, and draw the policy noise from one torch generator state each
+update; the printout is the largest |difference| of the parameters and the losses after 1, 2, 5, 10, 100 and 500
+updates.
 """
 
 import importlib.util
@@ -20,11 +21,10 @@ import types
 import numpy as np
 import torch
 
-ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..")
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 code, rows = sys.argv[1], pickle.load(open(sys.argv[2], "rb"))
 script = sys.argv[3] if len(sys.argv) > 3 else os.path.join(ROOT, "sac_hier.py")
-sys.path.insert(0, code)
-sys.path.insert(0, os.path.dirname(os.path.abspath(script)))
+sys.path.insert(0, code)  # the authors' code, given on the command line
 from rltrain.agents.sac.agent import Agent  # noqa: E402
 
 spec = importlib.util.spec_from_file_location("agent_script", script)

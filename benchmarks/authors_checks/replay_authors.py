@@ -1,7 +1,8 @@
 """The authors' replay path on 60 scripted PandaPush-v3 episodes: their GymPanda, HER and ReplayBuffer, stored as
 their runner does (real transitions, then HER if the episode was truncated). Run in their venv, from their code:
 
-    cd <dest>/code && PYTHONPATH=. <dest>/venv/bin/python <this dir>/replay_authors.py <config.yaml> authors.pkl
+    cd <dest>/code && PYTHONPATH=. <dest>/venv/bin/python <repo>/benchmarks/authors_checks/replay_authors.py \
+        <config.yaml> authors.pkl
 """
 
 import pickle

@@ -1,7 +1,7 @@
 """The early phase of PandaSlide-v3 HiER [HER] (T = 5e5): evaluation success and B_hier rows at each of the first
 evaluations, our runs against the authors' code, from each run's TensorBoard events.
 
-    python benchmarks/results/authors-checks/early_phase.py --ours <run folder> ... --authors <logs/<name>> ...
+    python -m benchmarks.authors_checks.early_phase --ours <run folder> ... --authors <logs/<name>> ...
 
 Ours: run folders of sac_hier.py (eval.csv, and events.out.tfevents.* with hier/buffer_size logged every 1,000
 steps), read at global_step k * 1e4. The authors': logs/<name> folders of their runs (TensorBoard runs under

@@ -1,7 +1,8 @@
 """Fixed-action trajectories of PandaPush-v3 and PandaSlide-v3, saved to compare two installs bit for bit.
 
-    python env_trajectories.py ours.npz && <authors' venv>/bin/python env_trajectories.py authors.npz
-    python env_trajectories.py --compare ours.npz authors.npz
+    python -m benchmarks.authors_checks.env_trajectories ours.npz   # from the repository root
+    <authors' venv>/bin/python -m benchmarks.authors_checks.env_trajectories authors.npz
+    python -m benchmarks.authors_checks.env_trajectories --compare ours.npz authors.npz
 """
 
 import sys

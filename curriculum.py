@@ -6,20 +6,22 @@ between shrink mu_0 around that centre. c starts at 0 (Algorithm 1 line 1) and i
 training episode, before the next reset (line 19). Evaluation always uses c = 1 on a separate env.
 
 This module holds everything of the project that knows about environments, and the run state a checkpoint
-keeps beside the networks:
+keeps beside the networks. In this order, each under a header:
 
-* ``ISECurriculum`` -- the c schedule: ``predefined`` profile, ``self-paced`` (Eq. 5),
-  ``control`` (Eq. 6) and ``control-adaptive`` (Eqs. 6-7).
-* ``E2HISEWrapper`` -- applies c to mu_0 of the three supported env families:
-  panda-gym (task ranges), gymnasium-robotics Fetch (object/target ranges) and PointMaze
-  (reset/goal cells and their jitter). At c = 1 the env's own code runs untouched.
-* ``register_paper_mazes`` -- the paper's two PointMaze maps with the reward of Eq. 1.
-* ``env_family`` / ``goal_env_functions`` -- vectorised reward and termination of a goal env,
-  as HER relabelling (``buffers.py``) needs them.
-* ``make_env`` -- the training scripts' env, with ``SuccessEndsEpisode`` and ``E2HISEWrapper``.
-* ``rng_state`` / ``plain`` -- what a checkpoint holds beside the networks: the state of every RNG
-  the run draws from (the env's action space too), and numpy state (buffers, curriculum) as tensors.
+1. E2H-ISE, the c schedule: ``ISECurriculum`` -- ``predefined`` profile, ``self-paced`` (Eq. 5),
+   ``control`` (Eq. 6) and ``control-adaptive`` (Eqs. 6-7).
+2. E2H-ISE, c applied to mu_0: ``E2HISEWrapper`` for the three supported env families -- panda-gym
+   (task ranges), gymnasium-robotics Fetch (object/target ranges) and PointMaze (reset/goal cells and their
+   jitter); at c = 1 the env's own code runs untouched. Then the wrapper's helpers.
+3. Env adapters: ``env_family`` / ``goal_env_functions`` -- vectorised reward and termination of a goal env,
+   as HER relabelling (``buffers.py``) needs them; ``SuccessEndsEpisode``; ``make_env``, the training
+   scripts' env.
+4. The paper's mazes: ``register_paper_mazes`` -- its two PointMaze maps with the reward of Eq. 1.
+5. Helpers: the parameter check, and ``rng_state`` / ``plain`` -- what a checkpoint holds beside the
+   networks: the state of every RNG the run draws from (the env's action space too), and numpy state
+   (buffers, curriculum) as tensors.
 """
+
 
 from __future__ import annotations
 
@@ -63,18 +65,14 @@ with quiet():  # importing them registers their envs (and prints)
     from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
     from panda_gym.envs.core import RobotTaskEnv
 
+
+# ---------------------------------------------------------------------------------------------------
+# 1. E2H-ISE: the c schedule (Section IV-B, Eqs. 5-7)
+# ---------------------------------------------------------------------------------------------------
 ISE_MODES = ("none", "predefined", "self-paced", "control", "control-adaptive")
 DEFAULT_DELTA = {"self-paced": 0.05, "control": 0.01, "control-adaptive": 0.01}  # paper defaults of delta
 
 
-def _check(ok: bool, msg: str) -> None:
-    if not ok:
-        raise ValueError(msg)
-
-
-# ---------------------------------------------------------------------------------------------------
-# The c schedule
-# ---------------------------------------------------------------------------------------------------
 class ISECurriculum:
     """The c schedule of E2H-ISE (Section IV-B). Call ``update`` once per finished training episode."""
 
@@ -148,46 +146,146 @@ class ISECurriculum:
 
 
 # ---------------------------------------------------------------------------------------------------
-# The paper's mazes (Section V-E, Fig. 11)
+# 2. E2H-ISE: c applied to mu_0, per env family
 # ---------------------------------------------------------------------------------------------------
-WALL_MAZE = [[1, 1, 1, 1, 1, 1, 1],
-             [1, R, R, 0, G, G, 1],
-             [1, R, R, 1, G, G, 1],
-             [1, R, R, 1, G, G, 1],
-             [1, R, R, 1, G, G, 1],
-             [1, R, R, 0, G, G, 1],
-             [1, 1, 1, 1, 1, 1, 1]]
-S_MAZE = [[1, 1, 1, 1, 1, 1, 1],
-          [1, R, 1, 0, 0, G, 1],
-          [1, R, 1, 0, 1, G, 1],
-          [1, R, 1, 0, 1, G, 1],
-          [1, R, 1, 0, 1, G, 1],
-          [1, R, 0, 0, 1, G, 1],
-          [1, 1, 1, 1, 1, 1, 1]]
-PAPER_MAZES = {"PointMaze-Wall-v3": WALL_MAZE, "PointMaze-S-v3": S_MAZE}
-MAZE_GOAL_RADIUS = 0.45  # PointMaze: success (and, episodic, termination) iff |achieved - desired| <= 0.45
+class E2HISEWrapper(gym.Wrapper):
+    """Applies E2H-ISE's c to the env's initial state-goal distribution mu_0 at every reset.
 
-
-class PaperPointMazeEnv(PointMazeEnv):
-    """PointMaze whose reward follows Eq. 1: 0 on success, -1 otherwise (gymnasium-robotics gives 1 / 0).
-
-    step() calls self.compute_reward, so the step reward and HER's relabelled reward are the same.
+    Per family (the env's own attributes are scaled only during reset and restored right after; at c = 1
+    nothing is touched, so mu_0 is exactly the env's own):
+    * panda-gym: task.obj_range_low/high and task.goal_range_low/high shrink by c around the authors' centres:
+      the midpoint in x-y and, for tasks with an object, the table in z (the low end of the z range), so at c = 0
+      the goal lies on the object and PickAndPlace's goal height range [0, 0.2 c] grows with c. panda-gym then
+      samples with its own rules (e.g. PickAndPlace's 30 % table goals). Robot start unchanged.
+    * Fetch: obj_range and target_range scale by c, and so does the object's minimum distance to the gripper.
+    * PointMaze: goal and reset cells are drawn among the ceil(c n) cells nearest the centroid of their set
+      (reset never in the goal's cell), and the jitter position_noise_range scales by c.
     """
 
-    def compute_reward(self, achieved_goal, desired_goal, info):
-        return super().compute_reward(achieved_goal, desired_goal, info) - 1.0  # Eq. 1: {0, 1} -> {-1, 0}
+    def __init__(self, env, c: float = 1.0):
+        super().__init__(env)
+        self.family = env_family(env)
+        _check(self.family is not None,
+               f"--ise: no E2H-ISE adapter for this env ({env.unwrapped}); supported: panda-gym, Fetch, PointMaze")
+        u = env.unwrapped
+        if self.family == "panda":
+            _check(any(hasattr(u.task, low) and hasattr(u.task, high) for low, high in PANDA_RANGES),
+                   f"--ise: no E2H-ISE adapter for this env ({u}): its task has no obj/goal ranges")
+        if self.family == "maze":
+            self._goal_order = _centre_first(u.maze.unique_goal_locations)
+            self._reset_order = _centre_first(u.maze.unique_reset_locations)
+        self.set_c(c)
+
+    @property
+    def c(self) -> float:
+        return self._c
+
+    def set_c(self, c: float) -> None:
+        """Set c; it takes effect at the next reset."""
+        _check(0.0 <= c <= 1.0, f"--ise: c must be in [0, 1], got {c}")
+        self._c = float(c)
+
+    def reset(self, *, seed=None, options=None):
+        if self._c == 1.0:  # the env's own mu_0, its own code path
+            return self.env.reset(seed=seed, options=options)
+        with self._scaled_mu0(self._c):
+            return self.env.reset(seed=seed, options=options)
+
+    def _scaled_mu0(self, c: float):
+        """A context in which the unwrapped env samples from mu_0(c)."""
+        u = self.env.unwrapped
+        if self.family == "panda":
+            ranges, has_object = {}, hasattr(u.task, "obj_range_low")
+            for low_name, high_name in PANDA_RANGES:
+                if hasattr(u.task, low_name) and hasattr(u.task, high_name):
+                    low, high = np.asarray(getattr(u.task, low_name)), np.asarray(getattr(u.task, high_name))
+                    centre = (low + high) / 2
+                    if has_object:
+                        centre[2:] = low[2:]  # the authors' centre: on the table, so the goal starts on the object
+                    ranges[low_name] = centre - c * (centre - low)
+                    ranges[high_name] = centre + c * (high - centre)
+            return _patched(u.task, **ranges)
+
+        if self.family == "fetch":
+            scaled = {"obj_range": u.obj_range * c, "target_range": u.target_range * c}
+            if u.has_object:
+                scaled["_reset_sim"] = lambda: _fetch_reset_sim(u, c)
+            return _patched(u, **scaled)
+
+        # maze: the env's reset draws its goal, then its reset position, through these two methods
+        cell = u.maze.maze_size_scaling
+        goals = self._goal_order[:_n_cells(c, len(self._goal_order))]
+        n_reset = _n_cells(c, len(self._reset_order))
+
+        def generate_target_goal():
+            return goals[u.np_random.integers(low=0, high=len(goals))].copy()
+
+        def generate_reset_pos():
+            # the env's own rule (a reset position > 0.5 cell from the goal): never the goal's cell, never a loop
+            apart = [p for p in self._reset_order if np.linalg.norm(p - u.goal) > 0.5 * cell][:n_reset]
+            if not apart:
+                raise RuntimeError("E2H-ISE: this maze has no reset cell apart from the goal cell")
+            return apart[u.np_random.integers(low=0, high=len(apart))].copy()
+
+        return _patched(u, generate_target_goal=generate_target_goal, generate_reset_pos=generate_reset_pos,
+                        position_noise_range=u.position_noise_range * c)
 
 
-def register_paper_mazes() -> None:
-    """Register PointMaze-Wall-v3 and PointMaze-S-v3 (episodic, sparse, 500 steps). Idempotent."""
-    for env_id, maze_map in PAPER_MAZES.items():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=PaperPointMazeEnv, max_episode_steps=500,
-                         kwargs={"maze_map": maze_map, "continuing_task": False, "reward_type": "sparse"})
+PANDA_RANGES = (("obj_range_low", "obj_range_high"), ("goal_range_low", "goal_range_high"))
+FETCH_OBJECT_MIN_DIST = 0.1  # Fetch _reset_sim: the object starts >= 0.1 from the gripper (xy)
+
+
+@contextmanager
+def _patched(obj, **attrs):
+    """Set attributes of obj inside a with block, then put the original objects back exactly."""
+    missing = object()
+    saved = {name: obj.__dict__.get(name, missing) for name in attrs}
+    try:
+        for name, value in attrs.items():
+            setattr(obj, name, value)
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is missing:
+                delattr(obj, name)  # drop an instance override of a class method
+            else:
+                setattr(obj, name, value)
+
+
+def _centre_first(points):
+    """Cells (xy) ordered by distance to the centroid of their set; ties keep the map's order."""
+    pts = np.array(points, dtype=np.float64)
+    d = np.round(np.linalg.norm(pts - pts.mean(axis=0), axis=1), 9)
+    return [points[i] for i in np.argsort(d, kind="stable")]
+
+
+def _n_cells(c: float, n: int) -> int:
+    """ceil(c * n), at least one cell."""
+    return max(1, math.ceil(round(c * n, 9)))
+
+
+def _fetch_reset_sim(u, c: float) -> bool:
+    """Fetch's _reset_sim with the object offset drawn from c times the env's own distribution.
+
+    The env draws offset ~ U(-obj_range, obj_range)^2 until |offset| >= 0.1, which never succeeds for a
+    small obj_range. Here obj_range is already scaled by c and the minimum distance is scaled too, so the
+    accepted region is the env's scaled by c (same acceptance rate) and c = 0 gives offset 0 at once.
+    """
+    with _patched(u, has_object=False):
+        type(u)._reset_sim(u)  # the env's own sim reset, without its object placement
+    while True:
+        offset = u.np_random.uniform(-u.obj_range, u.obj_range, size=2)
+        if np.linalg.norm(offset) >= FETCH_OBJECT_MIN_DIST * c:
+            break
+    qpos = u._utils.get_joint_qpos(u.model, u.data, "object0:joint")
+    qpos[:2] = u.initial_gripper_xpos[:2] + offset
+    u._utils.set_joint_qpos(u.model, u.data, "object0:joint", qpos)
+    u._mujoco.mj_forward(u.model, u.data)
+    return True
 
 
 # ---------------------------------------------------------------------------------------------------
-# Vectorised reward / termination of goal envs (for HER)
+# 3. Env adapters: family, vectorised reward / termination (for HER), the scripts' env
 # ---------------------------------------------------------------------------------------------------
 def env_family(env) -> str | None:
     """"panda", "fetch" or "maze" from the type of env.unwrapped; None for any other env."""
@@ -282,145 +380,6 @@ class SuccessEndsEpisode(gym.Wrapper):
         return obs, reward, bool(terminated or info.get(self.success_key, False)), truncated, info
 
 
-# ---------------------------------------------------------------------------------------------------
-# Applying c to mu_0
-# ---------------------------------------------------------------------------------------------------
-PANDA_RANGES = (("obj_range_low", "obj_range_high"), ("goal_range_low", "goal_range_high"))
-FETCH_OBJECT_MIN_DIST = 0.1  # Fetch _reset_sim: the object starts >= 0.1 from the gripper (xy)
-
-
-@contextmanager
-def _patched(obj, **attrs):
-    """Set attributes of obj inside a with block, then put the original objects back exactly."""
-    missing = object()
-    saved = {name: obj.__dict__.get(name, missing) for name in attrs}
-    try:
-        for name, value in attrs.items():
-            setattr(obj, name, value)
-        yield
-    finally:
-        for name, value in saved.items():
-            if value is missing:
-                delattr(obj, name)  # drop an instance override of a class method
-            else:
-                setattr(obj, name, value)
-
-
-def _centre_first(points):
-    """Cells (xy) ordered by distance to the centroid of their set; ties keep the map's order."""
-    pts = np.array(points, dtype=np.float64)
-    d = np.round(np.linalg.norm(pts - pts.mean(axis=0), axis=1), 9)
-    return [points[i] for i in np.argsort(d, kind="stable")]
-
-
-def _n_cells(c: float, n: int) -> int:
-    """ceil(c * n), at least one cell."""
-    return max(1, math.ceil(round(c * n, 9)))
-
-
-def _fetch_reset_sim(u, c: float) -> bool:
-    """Fetch's _reset_sim with the object offset drawn from c times the env's own distribution.
-
-    The env draws offset ~ U(-obj_range, obj_range)^2 until |offset| >= 0.1, which never succeeds for a
-    small obj_range. Here obj_range is already scaled by c and the minimum distance is scaled too, so the
-    accepted region is the env's scaled by c (same acceptance rate) and c = 0 gives offset 0 at once.
-    """
-    with _patched(u, has_object=False):
-        type(u)._reset_sim(u)  # the env's own sim reset, without its object placement
-    while True:
-        offset = u.np_random.uniform(-u.obj_range, u.obj_range, size=2)
-        if np.linalg.norm(offset) >= FETCH_OBJECT_MIN_DIST * c:
-            break
-    qpos = u._utils.get_joint_qpos(u.model, u.data, "object0:joint")
-    qpos[:2] = u.initial_gripper_xpos[:2] + offset
-    u._utils.set_joint_qpos(u.model, u.data, "object0:joint", qpos)
-    u._mujoco.mj_forward(u.model, u.data)
-    return True
-
-
-class E2HISEWrapper(gym.Wrapper):
-    """Applies E2H-ISE's c to the env's initial state-goal distribution mu_0 at every reset.
-
-    Per family (the env's own attributes are scaled only during reset and restored right after; at c = 1
-    nothing is touched, so mu_0 is exactly the env's own):
-    * panda-gym: task.obj_range_low/high and task.goal_range_low/high shrink by c around the authors' centres:
-      the midpoint in x-y and, for tasks with an object, the table in z (the low end of the z range), so at c = 0
-      the goal lies on the object and PickAndPlace's goal height range [0, 0.2 c] grows with c. panda-gym then
-      samples with its own rules (e.g. PickAndPlace's 30 % table goals). Robot start unchanged.
-    * Fetch: obj_range and target_range scale by c, and so does the object's minimum distance to the gripper.
-    * PointMaze: goal and reset cells are drawn among the ceil(c n) cells nearest the centroid of their set
-      (reset never in the goal's cell), and the jitter position_noise_range scales by c.
-    """
-
-    def __init__(self, env, c: float = 1.0):
-        super().__init__(env)
-        self.family = env_family(env)
-        _check(self.family is not None,
-               f"--ise: no E2H-ISE adapter for this env ({env.unwrapped}); supported: panda-gym, Fetch, PointMaze")
-        u = env.unwrapped
-        if self.family == "panda":
-            _check(any(hasattr(u.task, low) and hasattr(u.task, high) for low, high in PANDA_RANGES),
-                   f"--ise: no E2H-ISE adapter for this env ({u}): its task has no obj/goal ranges")
-        if self.family == "maze":
-            self._goal_order = _centre_first(u.maze.unique_goal_locations)
-            self._reset_order = _centre_first(u.maze.unique_reset_locations)
-        self.set_c(c)
-
-    @property
-    def c(self) -> float:
-        return self._c
-
-    def set_c(self, c: float) -> None:
-        """Set c; it takes effect at the next reset."""
-        _check(0.0 <= c <= 1.0, f"--ise: c must be in [0, 1], got {c}")
-        self._c = float(c)
-
-    def reset(self, *, seed=None, options=None):
-        if self._c == 1.0:  # the env's own mu_0, its own code path
-            return self.env.reset(seed=seed, options=options)
-        with self._scaled_mu0(self._c):
-            return self.env.reset(seed=seed, options=options)
-
-    def _scaled_mu0(self, c: float):
-        """A context in which the unwrapped env samples from mu_0(c)."""
-        u = self.env.unwrapped
-        if self.family == "panda":
-            ranges, has_object = {}, hasattr(u.task, "obj_range_low")
-            for low_name, high_name in PANDA_RANGES:
-                if hasattr(u.task, low_name) and hasattr(u.task, high_name):
-                    low, high = np.asarray(getattr(u.task, low_name)), np.asarray(getattr(u.task, high_name))
-                    centre = (low + high) / 2
-                    if has_object:
-                        centre[2:] = low[2:]  # the authors' centre: on the table, so the goal starts on the object
-                    ranges[low_name] = centre - c * (centre - low)
-                    ranges[high_name] = centre + c * (high - centre)
-            return _patched(u.task, **ranges)
-
-        if self.family == "fetch":
-            scaled = {"obj_range": u.obj_range * c, "target_range": u.target_range * c}
-            if u.has_object:
-                scaled["_reset_sim"] = lambda: _fetch_reset_sim(u, c)
-            return _patched(u, **scaled)
-
-        # maze: the env's reset draws its goal, then its reset position, through these two methods
-        cell = u.maze.maze_size_scaling
-        goals = self._goal_order[:_n_cells(c, len(self._goal_order))]
-        n_reset = _n_cells(c, len(self._reset_order))
-
-        def generate_target_goal():
-            return goals[u.np_random.integers(low=0, high=len(goals))].copy()
-
-        def generate_reset_pos():
-            # the env's own rule (a reset position > 0.5 cell from the goal): never the goal's cell, never a loop
-            apart = [p for p in self._reset_order if np.linalg.norm(p - u.goal) > 0.5 * cell][:n_reset]
-            if not apart:
-                raise RuntimeError("E2H-ISE: this maze has no reset cell apart from the goal cell")
-            return apart[u.np_random.integers(low=0, high=len(apart))].copy()
-
-        return _patched(u, generate_target_goal=generate_target_goal, generate_reset_pos=generate_reset_pos,
-                        position_noise_range=u.position_noise_range * c)
-
-
 def make_env(env_id: str, seed: int, success_ends: bool, ise: bool = False, video_dir: str | None = None):
     """The training scripts' env: one goal env, a success ending its episode (``success_ends``), E2H-ISE
     wrapping the training env only (evaluation keeps mu_0: c = 1), every episode recorded into ``video_dir``."""
@@ -437,8 +396,52 @@ def make_env(env_id: str, seed: int, success_ends: bool, ise: bool = False, vide
 
 
 # ---------------------------------------------------------------------------------------------------
-# The run's state for checkpoints: every RNG it draws from (the env's action space too), numpy as tensors
+# 4. The paper's mazes (Section V-E, Fig. 11)
 # ---------------------------------------------------------------------------------------------------
+WALL_MAZE = [[1, 1, 1, 1, 1, 1, 1],
+             [1, R, R, 0, G, G, 1],
+             [1, R, R, 1, G, G, 1],
+             [1, R, R, 1, G, G, 1],
+             [1, R, R, 1, G, G, 1],
+             [1, R, R, 0, G, G, 1],
+             [1, 1, 1, 1, 1, 1, 1]]
+S_MAZE = [[1, 1, 1, 1, 1, 1, 1],
+          [1, R, 1, 0, 0, G, 1],
+          [1, R, 1, 0, 1, G, 1],
+          [1, R, 1, 0, 1, G, 1],
+          [1, R, 1, 0, 1, G, 1],
+          [1, R, 0, 0, 1, G, 1],
+          [1, 1, 1, 1, 1, 1, 1]]
+PAPER_MAZES = {"PointMaze-Wall-v3": WALL_MAZE, "PointMaze-S-v3": S_MAZE}
+MAZE_GOAL_RADIUS = 0.45  # PointMaze: success (and, episodic, termination) iff |achieved - desired| <= 0.45
+
+
+class PaperPointMazeEnv(PointMazeEnv):
+    """PointMaze whose reward follows Eq. 1: 0 on success, -1 otherwise (gymnasium-robotics gives 1 / 0).
+
+    step() calls self.compute_reward, so the step reward and HER's relabelled reward are the same.
+    """
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        return super().compute_reward(achieved_goal, desired_goal, info) - 1.0  # Eq. 1: {0, 1} -> {-1, 0}
+
+
+def register_paper_mazes() -> None:
+    """Register PointMaze-Wall-v3 and PointMaze-S-v3 (episodic, sparse, 500 steps). Idempotent."""
+    for env_id, maze_map in PAPER_MAZES.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=PaperPointMazeEnv, max_episode_steps=500,
+                         kwargs={"maze_map": maze_map, "continuing_task": False, "reward_type": "sparse"})
+
+
+# ---------------------------------------------------------------------------------------------------
+# 5. Helpers: parameter checks; the run's state for checkpoints (every RNG, numpy as tensors)
+# ---------------------------------------------------------------------------------------------------
+def _check(ok: bool, msg: str) -> None:
+    if not ok:
+        raise ValueError(msg)
+
+
 def rng_state(env, rngs, state=None):
     """Every RNG the run draws from (python, numpy, torch, ours, the action space): returned, or set from `state`."""
     gens = {**rngs, "action_space": env.action_space.np_random}

@@ -148,6 +148,13 @@ class Args:
             sys.exit("error: " + "\nerror: ".join(bad))
 
 
+def make_env(args, evaluation=False, video_dir=None):
+    """The training env (E2H-ISE wraps it), or the separate evaluation env (c = 1) recording into video_dir."""
+    if evaluation:
+        return curriculum.make_env(args.env_id, args.seed + 1, args.success_ends_episode, video_dir=video_dir)
+    return curriculum.make_env(args.env_id, args.seed, args.success_ends_episode, ise=args.ise != "none")
+
+
 class QNetwork(nn.Module):
     """The twin critics Q_1, Q_2 as one network: weights stacked on a leading axis, one batched matmul per layer."""
 
@@ -218,46 +225,12 @@ def evaluate(actor, eval_env, n_episodes, success_key, rng, episode, b_hier=None
     return tuple(float(x) for x in np.mean(results, axis=0))
 
 
-if __name__ == "__main__":
-    args = tyro.cli(Args)
-    ckpt = None
-    if args.resume:  # the saved configuration; the flags given now on top of it, refused unless placement or logging
-        try:  # weights_only: tensors and plain data; a file holding any other pickled object is refused unread
-            ckpt = torch.load(args.resume, map_location="cpu", weights_only=True)
-            saved_algo = ckpt["args"]["algo"]
-            if saved_algo != ALGO:
-                sys.exit(f"error: --resume {args.resume!r}: written by {saved_algo}_hier.py, not {ALGO}_hier.py")
-            saved = Args(**{f.name: ckpt["args"][f.name] for f in fields(Args)})
-        except Exception as e:  # truncated, foreign, or holding objects
-            objects = re.findall(r"GLOBAL ([\w.]+)", str(e))  # what torch refused to load
-            if objects:
-                sys.exit(f"error: --resume {args.resume!r} holds objects other than tensors and plain data "
-                         f"({', '.join(objects)}): refused, nothing in it ran")
-            reason = type(e).__name__ if isinstance(e, pickle.UnpicklingError) else f"{type(e).__name__}: {e}"
-            sys.exit(f"error: --resume {args.resume!r} is not a readable checkpoint ({reason})")
-        args = tyro.cli(Args, default=replace(saved, resume=args.resume, progress_bar=args.progress_bar))
-        if args.eval_only:  # watching a policy: as many episodes as asked for
-            saved = replace(saved, eval_episodes=args.eval_episodes)
-        diff = [f"--{k.replace('_', '-')}: checkpoint {v!r}, now {getattr(args, k)!r}"
-                for k, v in asdict(saved).items() if k not in Args.may_change_on_resume and getattr(args, k) != v]
-        if diff:
-            sys.exit("error: --resume refuses a changed configuration:\n  " + "\n  ".join(diff))
+def main():
+    args, ckpt = parse_args()  # with --resume, the checkpoint's configuration (the run machinery, after the loop)
 
     # TRY NOT TO MODIFY: the envs, resolved defaults (recorded in args.json), the components
-    run_name = args.run_name or f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    run_dir = os.path.dirname(os.path.abspath(args.resume)) if ckpt else os.path.join(args.runs_dir, run_name)
-    video_dir = None  # --capture-video: videos/{run name} once the run folder is ours; --eval-only: in the run folder
-    if args.eval_only and args.capture_video:
-        video_dir = os.path.join(run_dir, "videos", f"eval-only-{ckpt['global_step']}")
-
-    def make_envs(*old):  # the training env (E2H-ISE wraps it) and the separate evaluation env (c = 1); old: closed
-        for e in old:
-            e.close()
-        return (curriculum.make_env(args.env_id, args.seed, args.success_ends_episode, ise=args.ise != "none"),
-                curriculum.make_env(args.env_id, args.seed + 1, args.success_ends_episode, video_dir=video_dir))
-
     try:
-        env, eval_env = make_envs()
+        env, eval_env = make_env(args), make_env(args, evaluation=True)
         compute_reward, compute_terminated, success_key = curriculum.goal_env_functions(env, args.success_ends_episode)
     except (gym.error.Error, ValueError, TypeError) as e:
         sys.exit(f"error: cannot build --env-id {args.env_id!r} with --ise {args.ise}: {e}")
@@ -266,20 +239,26 @@ if __name__ == "__main__":
         sys.exit(f"error: --env-id {args.env_id!r} has no time limit (max_episode_steps); HiER needs episodes")
     resolved = {"gamma": 1.0 if curriculum.env_family(env) == "maze" else 0.95, "hier_lambda_start": -float(H),
                 "hier_lambda_end": -H / 5.0, "hier_ama_lambda0": -float(H), "hier_ama_lambda_max": -H / 5.0,
-                "hier_xi_mode": "prioritized" if args.per else "fix"}  # gamma 1 on the mazes: paper, Section V-E
+                "hier_xi_mode": "prioritized" if args.per else "fix",
+                "ise_delta": curriculum.DEFAULT_DELTA.get(args.ise)}  # gamma 1 on the mazes: paper, Section V-E
     args = replace(args, **{k: v for k, v in resolved.items() if getattr(args, k) is None})
     goal_dim, act_dim = env.observation_space["desired_goal"].shape[0], env.action_space.shape[0]
     obs_dim = env.observation_space["observation"].shape[0] + goal_dim  # the networks' input: observation, goal
     try:
-        ise = curriculum.ISECurriculum(args.ise, args.total_timesteps,
-                                       **{k[4:]: v for k, v in vars(args).items() if k.startswith("ise_")})
-        args.ise_delta = ise.delta
+        ise = curriculum.ISECurriculum(args.ise, args.total_timesteps, z_sat=args.ise_z_sat, profile=args.ise_profile,
+                                       psi_low=args.ise_psi_low, psi_high=args.ise_psi_high, delta=args.ise_delta,
+                                       w=args.ise_w, psi=args.ise_psi, psi_shift=args.ise_psi_shift,
+                                       psi_max=args.ise_psi_max, eval_w=args.ise_eval_w)  # c of mu_0
         b_ser = (buffers.PrioritizedReplayBuffer(args.buffer_size, obs_dim, act_dim, args.per_alpha, args.per_eps)
                  if args.per else buffers.ReplayBuffer(args.buffer_size, obs_dim, act_dim))  # B_ser
-        hier_params = {k[5:]: v for k, v in vars(args).items()  # the --hier-* flags are B_hier's parameters
-                       if k.startswith("hier_") and k not in ("hier_buffer_size", "hier_include_eval")}
-        b_hier = buffers.HighlightBuffer(args.hier_buffer_size, obs_dim, act_dim, total_timesteps=args.total_timesteps,
-                                         **hier_params) if args.hier else None  # B_hier
+        b_hier = buffers.HighlightBuffer(
+            args.hier_buffer_size, obs_dim, act_dim, total_timesteps=args.total_timesteps,
+            lambda_mode=args.hier_lambda_mode, lambda_fix=args.hier_lambda_fix, lambda_start=args.hier_lambda_start,
+            lambda_end=args.hier_lambda_end, lambda_z_sat=args.hier_lambda_z_sat,
+            lambda_profile=args.hier_lambda_profile, ama_lambda0=args.hier_ama_lambda0,
+            ama_lambda_max=args.hier_ama_lambda_max, ama_m=args.hier_ama_m, ama_w=args.hier_ama_w,
+            xi_mode=args.hier_xi_mode, xi=args.hier_xi, xi_alpha=args.hier_xi_alpha, xi_min=args.hier_xi_min,
+            xi_max=args.hier_xi_max) if args.hier else None  # B_hier
     except ValueError as e:
         sys.exit(f"error: {e}")
     episode, eval_episode = [buffers.Episode(H, obs_dim - goal_dim, goal_dim, act_dim) for _ in range(2)]  # E; eval's
@@ -311,6 +290,8 @@ if __name__ == "__main__":
              "q_optimizer": q_optimizer, "actor_optimizer": actor_optimizer}
     targets = list(actor_target.parameters()) + list(qf_target.parameters())
     sources = list(actor.parameters()) + list(qf.parameters())
+    stats = {"ep_count": 0, "n_updates": 0, "best_eval": None, "last_eval": None,  # counters; checkpoints hold them
+             "actor_loss": torch.zeros((), device=device)}  # the last delayed actor loss
 
     def update(data):  # data: obs, act, rew, next_obs, term, PER weights
         """One TD3 update on a mixed batch D = D_ser + D_hier (Algorithm 1 line 27). Returns |TD| per row
@@ -341,89 +322,17 @@ if __name__ == "__main__":
         return td.detach().abs().mean(0), {"qf_loss": qf_loss.detach(), "actor_loss": stats["actor_loss"],
                                            "qf_values": q.detach().mean()}
 
-    # TRY NOT TO MODIFY: --eval-only: watch the checkpoint's policy; no lock, no run file: a run training there goes on
+    # TRY NOT TO MODIFY: --eval-only watches the checkpoint's policy; a run starts its folder, logs and signals
     if args.eval_only:
-        actor.load_state_dict(ckpt["agent"]["actor"])
-        success, ret, length = evaluate(actor, eval_env, args.eval_episodes, success_key, rngs["eval"], eval_episode)
-        eval_env.close()  # writes the last video
-        print(f"eval-only: {args.resume} (global_step={ckpt['global_step']}), {args.eval_episodes} episodes at c = 1: "
-              f"success_rate={success:.6g} mean_return={ret:.6g} mean_length={length:.6g}"
-              + (f"\nvideos: {video_dir}" if video_dir else ""))
-        sys.exit(0)
-
-    # TRY NOT TO MODIFY: the run folder, owned by one process (an OS lock, freed when it dies, SIGKILL too), logging
-    base_dir = run_dir
-    try:
-        for n in itertools.count(2):  # a default name never collides: if its folder exists, the next, __2, __3, ...
-            try:
-                os.makedirs(run_dir, exist_ok=bool(ckpt or args.run_name))  # a default name's: one process creates it
-                break
-            except FileExistsError:
-                if ckpt or args.run_name:
-                    raise
-                run_dir = f"{base_dir}__{n}"
-        if run_dir != base_dir:
-            print(f"the run folder {base_dir!r} exists: this run is {run_dir!r}", flush=True)
-        run_name = os.path.basename(run_dir)
-        ckpt_path = os.path.join(run_dir, "checkpoint.pt")
-        lock = open(os.path.join(run_dir, "run.lock"), "a+")
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)  # held until this process ends
-        if not ckpt and {"args.json", "checkpoint.pt"} & set(os.listdir(run_dir)):
-            sys.exit(f"error: the run folder {run_dir!r} (--runs-dir, --run-name) holds a run already: continue it "
-                     f"with --resume {ckpt_path}, or start a new run with another --run-name")
-        lock.truncate(0)
-        print(os.getpid(), end="", file=lock, flush=True)  # the owner's pid, for the message below
-        if not ckpt:
-            with open(os.path.join(run_dir, "args.json"), "w") as f:
-                json.dump({**asdict(args), "algo": ALGO, "run_name": run_name, "horizon": H}, f, indent=2)
-        eval_file = open(os.path.join(run_dir, "eval.csv"), "w", newline="")
-    except BlockingIOError:
-        sys.exit(f"error: the run folder {run_dir!r} is in use by pid {open(lock.name).read() or '?'}; left untouched")
-    except OSError as e:
-        sys.exit(f"error: --runs-dir {args.runs_dir!r}: cannot write the run folder {run_dir!r} ({e.strerror})")
-    if args.capture_video:  # fresh envs, the evaluation env recording into videos/{run name}
-        video_dir = f"videos/{run_name}"
-        env, eval_env = make_envs(env, eval_env)
-    if args.track:
-        import wandb
-        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
-                   config=vars(args), name=run_name, save_code=True)
-    start_step = ckpt["global_step"] + 1 if ckpt else 1
-    writer = SummaryWriter(run_dir, purge_step=start_step if ckpt else None)  # a resumed run drops later events
-    writer.add_text("hyperparameters",
-                    "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
-    eval_rows = ckpt["eval_rows"] if ckpt else []  # the eval history; eval.csv is rewritten from it on resume
-    eval_csv = csv.writer(eval_file)
-    eval_csv.writerows([["global_step", "success_rate", "mean_return", "mean_length"], *eval_rows])
-    eval_file.flush()
-
-    # TRY NOT TO MODIFY: resume, signals
-    stats = ckpt["stats"] if ckpt else {"ep_count": 0, "n_updates": 0, "best_eval": None, "last_eval": None,
-                                        "actor_loss": torch.zeros((), device=device)}
-    parts = {k: p for k, p in dict(b_ser=b_ser, b_hier=b_hier, episode=episode, ise=ise).items() if p is not None}
-    if ckpt:
-        for k, x in {**agent, **parts}.items():  # the parts read their tensors as numpy arrays
-            x.load_state_dict(ckpt["agent" if k in agent else "parts"][k])
-        curriculum.rng_state(env, rngs, ckpt["rng"])
-        print(f"resumed {run_dir} at global_step={ckpt['global_step']}", flush=True)
-    last_ckpt_step = start_step - 1
-    stop = []  # the signals received; the run checkpoints at the end of the episode
-
-    def on_signal(signum, frame):
-        if stop:
-            sys.exit(f"second {signal.Signals(signum).name}: exiting without a checkpoint; the last good one stays")
-        stop.append(signum)
-        print(f"{signal.Signals(signum).name}: checkpointing at the end of this episode", flush=True)
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+        sys.exit(eval_only(args, ckpt, actor, eval_env, success_key, rngs["eval"], eval_episode))
+    run = Run(args, ckpt, H)
+    parts = {"b_ser": b_ser, "b_hier": b_hier, "episode": episode, "ise": ise}
+    env, eval_env = run.start(env, eval_env, rngs, agent, parts, stats)  # with --resume: the checkpoint's state
 
     # TRY NOT TO MODIFY: start the game
-    start_time = log_time = time.time()
-    log_step, losses, need_reset, beta = start_step - 1, None, True, args.per_beta0
-    bar = tqdm(total=args.total_timesteps, initial=start_step - 1, unit="step", disable=not args.progress_bar)
+    need_reset, losses, beta = True, None, args.per_beta0
     last_step = args.total_timesteps if args.stop_at is None else args.stop_at  # --stop-at cuts the run
-    for global_step in range(start_step, last_step + 1):
+    for global_step in range(run.start_step, last_step + 1):
         if need_reset:  # Algorithm 1 lines 6 and 21: s <- mu_0(c_j)
             if args.ise != "none":
                 env.set_c(ise.c)
@@ -450,11 +359,8 @@ if __name__ == "__main__":
             if b_hier is not None:  # lines 15-18: store E in B_hier if lambda_j < R
                 b_hier.store_episode(real, episode.ret, global_step)
             success = bool(info[success_key])
-            for k, v in (("episodic_return", episode.ret), ("episodic_length", len(episode)),
-                         ("success_rate", success)):
-                writer.add_scalar(f"charts/{k}", float(v), global_step)
+            run.log_episode(global_step, episode.ret, len(episode), success)
             ise.update(success, global_step)  # line 19: update c_j (applied at the reset)
-            stats["ep_count"] += 1
             episode.clear()  # line 20
             need_reset = True
 
@@ -476,59 +382,226 @@ if __name__ == "__main__":
                 sys.exit(f"error: non-finite {', '.join(bad)} by global_step={global_step}; the last checkpoint stays")
 
         if global_step % args.eval_freq == 0 or global_step == last_step:  # Algorithm 1 lines 32-34; the end
-            row = [global_step, *evaluate(actor, eval_env, args.eval_episodes, success_key, rngs["eval"], eval_episode,
-                                          b_hier if args.hier_include_eval else None, global_step)]
-            stats["last_eval"] = row[1]
-            stats["best_eval"] = max(stats["best_eval"] or 0.0, row[1])
-            ise.record_eval(row[1])
-            eval_rows.append(row)
-            eval_csv.writerow(row)
-            eval_file.flush()
-            bar.set_postfix_str(f"eval/success_rate={row[1]:.3g}", refresh=False)
-            for k, v in zip(("success_rate", "mean_return", "mean_length"), row[1:]):
-                writer.add_scalar(f"eval/{k}", v, global_step)
+            results = evaluate(actor, eval_env, args.eval_episodes, success_key, rngs["eval"], eval_episode,
+                               b_hier if args.hier_include_eval else None, global_step)
+            ise.record_eval(results[0])  # the success rate
+            run.log_eval(global_step, results)
 
         if global_step % args.log_freq == 0:
-            sps = int((global_step - log_step) / max(time.time() - log_time, 1e-9))
-            log_step, log_time = global_step, time.time()
-            scalars = {"charts/SPS": sps, "ise/c": ise.c}
+            scalars = {"ise/c": ise.c}
             if args.per:
                 scalars["per/beta"] = beta
             scalars.update({f"losses/{k}": v.item() for k, v in (losses or {}).items()})
             if b_hier is not None:  # admitted_share: of all episodes offered to B_hier so far, the share it stored
                 scalars.update({"hier/lambda": b_hier.lam, "hier/xi": b_hier.xi, "hier/buffer_size": len(b_hier),
                                 "hier/admitted_share": b_hier.admitted / max(b_hier.offered, 1)})
-            for k, v in scalars.items():
-                writer.add_scalar(k, v, global_step)
-            bar.write(f"global_step={global_step} episodes={stats['ep_count']} eval/success_rate={stats['last_eval']} "
-                      + " ".join(f"{k}={v:.6g}" for k, v in scalars.items()))  # stdout, above the bar
-            sys.stdout.flush()
+            run.log(global_step, scalars)
 
-        # TRY NOT TO MODIFY: checkpoint at an episode end (atomic write: a crash keeps the last good one)
-        if need_reset and (stop or args.checkpoint_freq and global_step - last_ckpt_step >= args.checkpoint_freq):
-            torch.save({"args": {**vars(args), "algo": ALGO}, "global_step": global_step, "eval_rows": eval_rows,
-                        "stats": stats, "agent": {k: module.state_dict() for k, module in agent.items()},
-                        "parts": curriculum.plain({k: part.state_dict() for k, part in parts.items()}),
-                        "rng": curriculum.plain(curriculum.rng_state(env, rngs))}, ckpt_path + ".tmp")
-            os.replace(ckpt_path + ".tmp", ckpt_path)
-            last_ckpt_step = global_step
-            if stop:
-                for f in (bar, writer, eval_file):
-                    f.close()
-                print(f"stopped at step {global_step}; resume with:\n  python {sys.argv[0]} --resume {ckpt_path}")
-                sys.exit(128 + stop[0])
-            state = curriculum.rng_state(env, rngs)  # fresh envs, as a resumed run has (PyBullet keeps state)
-            env, eval_env = make_envs(env, eval_env)
-            curriculum.rng_state(env, rngs, state)
-        bar.update()
+        # TRY NOT TO MODIFY: a checkpoint at an episode end, then fresh envs (as a resumed run has)
+        env, eval_env = run.end_step(global_step, need_reset, env, eval_env)
+    run.finish(last_step, env, eval_env)
 
-    wall = time.time() - start_time
-    with open(os.path.join(run_dir, "summary.json"), "w") as f:  # null where no evaluation ran: strict JSON
-        json.dump({"global_step": last_step, "best_success_rate": stats["best_eval"],
-                   "last_success_rate": stats["last_eval"], "episodes": stats["ep_count"],
-                   "wall_time_s": wall, "sps": (last_step - start_step + 1) / wall}, f, indent=2)
-    if args.save_model:
-        model = (actor.state_dict(), qf.state_dict())
-        torch.save(model, os.path.join(run_dir, f"{args.exp_name}.cleanrl_model"))
-    for f in (bar, eval_file, env, eval_env, writer):
-        f.close()
+
+# TRY NOT TO MODIFY: the run machinery, the same in the three agent files: --resume's configuration, --eval-only,
+# the run folder and its lock, TensorBoard, eval.csv and summary.json, checkpoints, signals
+def parse_args():
+    """The flags, and the checkpoint of --resume (None without): its saved configuration with the flags given now on
+    top of it, refused where they change more than placement or logging."""
+    args = tyro.cli(Args)
+    if not args.resume:
+        return args, None
+    try:  # weights_only: tensors and plain data; a file holding any other pickled object is refused unread
+        ckpt = torch.load(args.resume, map_location="cpu", weights_only=True)
+        saved_algo = ckpt["args"]["algo"]
+        if saved_algo != ALGO:
+            sys.exit(f"error: --resume {args.resume!r}: written by {saved_algo}_hier.py, not {ALGO}_hier.py")
+        saved = Args(**{f.name: ckpt["args"][f.name] for f in fields(Args)})
+    except Exception as e:  # truncated, foreign, or holding objects
+        objects = re.findall(r"GLOBAL ([\w.]+)", str(e))  # what torch refused to load
+        if objects:
+            sys.exit(f"error: --resume {args.resume!r} holds objects other than tensors and plain data "
+                     f"({', '.join(objects)}): refused, nothing in it ran")
+        reason = type(e).__name__ if isinstance(e, pickle.UnpicklingError) else f"{type(e).__name__}: {e}"
+        sys.exit(f"error: --resume {args.resume!r} is not a readable checkpoint ({reason})")
+    args = tyro.cli(Args, default=replace(saved, resume=args.resume, progress_bar=args.progress_bar))
+    if args.eval_only:  # watching a policy: as many episodes as asked for
+        saved = replace(saved, eval_episodes=args.eval_episodes)
+    diff = [f"--{k.replace('_', '-')}: checkpoint {v!r}, now {getattr(args, k)!r}"
+            for k, v in asdict(saved).items() if k not in Args.may_change_on_resume and getattr(args, k) != v]
+    if diff:
+        sys.exit("error: --resume refuses a changed configuration:\n  " + "\n  ".join(diff))
+    return args, ckpt
+
+
+def eval_only(args, ckpt, actor, eval_env, success_key, rng, episode):
+    """--eval-only: the checkpoint's policy on the evaluation env (c = 1). No lock and no run file: a run training
+    in that folder goes on. --capture-video records into the run folder's videos/eval-only-{step}."""
+    video_dir = None
+    if args.capture_video:
+        video_dir = os.path.join(os.path.dirname(os.path.abspath(args.resume)), "videos",
+                                 f"eval-only-{ckpt['global_step']}")
+        eval_env.close()
+        eval_env = make_env(args, evaluation=True, video_dir=video_dir)
+    actor.load_state_dict(ckpt["agent"]["actor"])
+    success, ret, length = evaluate(actor, eval_env, args.eval_episodes, success_key, rng, episode)
+    eval_env.close()  # writes the last video
+    print(f"eval-only: {args.resume} (global_step={ckpt['global_step']}), {args.eval_episodes} episodes at c = 1: "
+          f"success_rate={success:.6g} mean_return={ret:.6g} mean_length={length:.6g}"
+          + (f"\nvideos: {video_dir}" if video_dir else ""))
+    return 0
+
+
+class Run:
+    """The run folder, owned by one process (an OS lock, freed when it dies, SIGKILL too), its logs and checkpoints.
+    A checkpoint is written at an episode end every --checkpoint-freq steps and on SIGINT / SIGTERM (then it exits)."""
+
+    def __init__(self, args, ckpt, H):
+        self.args, self.ckpt = args, ckpt
+        name = args.run_name or f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+        self.dir = os.path.dirname(os.path.abspath(args.resume)) if ckpt else os.path.join(args.runs_dir, name)
+        base_dir = self.dir
+        named = bool(ckpt or args.run_name)
+        try:
+            for n in itertools.count(2):  # a default name never collides: if its folder exists, the next, __2, __3, ...
+                try:
+                    os.makedirs(self.dir, exist_ok=named)  # a default name's folder: one process creates it
+                    break
+                except FileExistsError:
+                    if named:
+                        raise
+                    self.dir = f"{base_dir}__{n}"
+            if self.dir != base_dir:
+                print(f"the run folder {base_dir!r} exists: this run is {self.dir!r}", flush=True)
+            self.ckpt_path = os.path.join(self.dir, "checkpoint.pt")
+            lock = open(os.path.join(self.dir, "run.lock"), "a+")
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)  # held until this process ends
+            if not ckpt and {"args.json", "checkpoint.pt"} & set(os.listdir(self.dir)):
+                sys.exit(f"error: the run folder {self.dir!r} (--runs-dir, --run-name) holds a run already: continue "
+                         f"it with --resume {self.ckpt_path}, or start a new run with another --run-name")
+            lock.truncate(0)
+            print(os.getpid(), end="", file=lock, flush=True)  # the owner's pid, for the message below
+            self.lock = lock
+            if not ckpt:
+                with open(os.path.join(self.dir, "args.json"), "w") as f:
+                    json.dump({**asdict(args), "algo": ALGO, "run_name": os.path.basename(self.dir), "horizon": H},
+                              f, indent=2)
+            self.eval_file = open(os.path.join(self.dir, "eval.csv"), "w", newline="")
+        except BlockingIOError:
+            sys.exit(f"error: the run folder {self.dir!r} is in use by pid {open(lock.name).read() or '?'}; "
+                     "left untouched")
+        except OSError as e:
+            sys.exit(f"error: --runs-dir {args.runs_dir!r}: cannot write the run folder {self.dir!r} ({e.strerror})")
+        self.video_dir = f"videos/{os.path.basename(self.dir)}" if args.capture_video else None
+        if args.track:
+            import wandb
+            wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
+                       config=vars(args), name=os.path.basename(self.dir), save_code=True)
+        self.start_step = ckpt["global_step"] + 1 if ckpt else 1
+        self.writer = SummaryWriter(self.dir, purge_step=self.start_step if ckpt else None)  # drops later events
+        self.writer.add_text("hyperparameters",
+                             "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+        self.eval_rows = ckpt["eval_rows"] if ckpt else []  # the eval history; eval.csv is rewritten from it
+        self.eval_csv = csv.writer(self.eval_file)
+        self.eval_csv.writerows([["global_step", "success_rate", "mean_return", "mean_length"], *self.eval_rows])
+        self.eval_file.flush()
+        self.bar = tqdm(total=args.total_timesteps, initial=self.start_step - 1, unit="step",
+                        disable=not args.progress_bar)
+
+    def start(self, env, eval_env, rngs, agent, parts, stats):
+        """--capture-video's envs; with --resume, the checkpoint's state of the agent, the parts (the components,
+        None where unused), the counters and every RNG; the signal handlers. Returns the envs."""
+        self.rngs, self.agent, self.stats = rngs, agent, stats
+        self.parts = {k: p for k, p in parts.items() if p is not None}
+        if self.video_dir:  # fresh envs, the evaluation env recording into videos/{run name}
+            env, eval_env = self.fresh_envs(env, eval_env)
+        if self.ckpt:
+            for k, x in {**agent, **self.parts}.items():  # the parts read their tensors as numpy arrays
+                x.load_state_dict(self.ckpt["agent" if k in agent else "parts"][k])
+            stats.update(self.ckpt["stats"])
+            curriculum.rng_state(env, rngs, self.ckpt["rng"])
+            print(f"resumed {self.dir} at global_step={self.ckpt['global_step']}", flush=True)
+        self.last_ckpt_step = self.log_step = self.start_step - 1
+        self.start_time = self.log_time = time.time()
+        self.stop = []  # the signals received; the run checkpoints at the end of the episode
+        signal.signal(signal.SIGINT, self.on_signal)
+        signal.signal(signal.SIGTERM, self.on_signal)
+        return env, eval_env
+
+    def on_signal(self, signum, frame):
+        if self.stop:
+            sys.exit(f"second {signal.Signals(signum).name}: exiting without a checkpoint; the last good one stays")
+        self.stop.append(signum)
+        print(f"{signal.Signals(signum).name}: checkpointing at the end of this episode", flush=True)
+
+    def fresh_envs(self, env, eval_env):
+        env.close()
+        eval_env.close()
+        return make_env(self.args), make_env(self.args, evaluation=True, video_dir=self.video_dir)
+
+    def log_episode(self, global_step, ret, length, success):
+        for k, v in (("episodic_return", ret), ("episodic_length", length), ("success_rate", success)):
+            self.writer.add_scalar(f"charts/{k}", float(v), global_step)
+        self.stats["ep_count"] += 1
+
+    def log_eval(self, global_step, results):
+        row = [global_step, *results]  # success rate, mean return, mean length
+        self.stats["last_eval"] = row[1]
+        self.stats["best_eval"] = max(self.stats["best_eval"] or 0.0, row[1])
+        self.eval_rows.append(row)
+        self.eval_csv.writerow(row)
+        self.eval_file.flush()
+        self.bar.set_postfix_str(f"eval/success_rate={row[1]:.3g}", refresh=False)
+        for k, v in zip(("success_rate", "mean_return", "mean_length"), results):
+            self.writer.add_scalar(f"eval/{k}", v, global_step)
+
+    def log(self, global_step, scalars):
+        """TensorBoard and a progress line on stdout (above the bar), with the steps per second since the last."""
+        sps = int((global_step - self.log_step) / max(time.time() - self.log_time, 1e-9))
+        self.log_step, self.log_time = global_step, time.time()
+        scalars = {"charts/SPS": sps, **scalars}
+        for k, v in scalars.items():
+            self.writer.add_scalar(k, v, global_step)
+        self.bar.write(f"global_step={global_step} episodes={self.stats['ep_count']} "
+                       f"eval/success_rate={self.stats['last_eval']} "
+                       + " ".join(f"{k}={v:.6g}" for k, v in scalars.items()))
+        sys.stdout.flush()
+
+    def end_step(self, global_step, episode_ended, env, eval_env):
+        """At an episode end, a checkpoint when one is due (atomic write: a crash keeps the last good one), then
+        fresh envs, as a resumed run has (PyBullet keeps state); after a signal, the exit. Returns the envs."""
+        self.bar.update()
+        due = self.stop or self.args.checkpoint_freq and global_step - self.last_ckpt_step >= self.args.checkpoint_freq
+        if not (episode_ended and due):
+            return env, eval_env
+        torch.save({"args": {**vars(self.args), "algo": ALGO}, "global_step": global_step, "eval_rows": self.eval_rows,
+                    "stats": self.stats, "agent": {k: module.state_dict() for k, module in self.agent.items()},
+                    "parts": curriculum.plain({k: part.state_dict() for k, part in self.parts.items()}),
+                    "rng": curriculum.plain(curriculum.rng_state(env, self.rngs))}, self.ckpt_path + ".tmp")
+        os.replace(self.ckpt_path + ".tmp", self.ckpt_path)
+        self.last_ckpt_step = global_step
+        if self.stop:
+            for f in (self.bar, self.writer, self.eval_file):
+                f.close()
+            print(f"stopped at step {global_step}; resume with:\n  python {sys.argv[0]} --resume {self.ckpt_path}")
+            sys.exit(128 + self.stop[0])
+        state = curriculum.rng_state(env, self.rngs)
+        env, eval_env = self.fresh_envs(env, eval_env)
+        curriculum.rng_state(env, self.rngs, state)
+        return env, eval_env
+
+    def finish(self, last_step, env, eval_env):
+        """summary.json (null where no evaluation ran: strict JSON), --save-model's weights; everything closed."""
+        wall = time.time() - self.start_time
+        with open(os.path.join(self.dir, "summary.json"), "w") as f:
+            json.dump({"global_step": last_step, "best_success_rate": self.stats["best_eval"],
+                       "last_success_rate": self.stats["last_eval"], "episodes": self.stats["ep_count"],
+                       "wall_time_s": wall, "sps": (last_step - self.start_step + 1) / wall}, f, indent=2)
+        if self.args.save_model:
+            model = (self.agent["actor"].state_dict(), self.agent["qf"].state_dict())
+            torch.save(model, os.path.join(self.dir, f"{self.args.exp_name}.cleanrl_model"))
+        for f in (self.bar, self.eval_file, env, eval_env, self.writer):
+            f.close()
+
+
+if __name__ == "__main__":
+    main()

@@ -120,32 +120,10 @@ class Args:
     ise_psi_shift: float = 0.2  # Delta of Eq. 7: shift over the mean eval success rate (control-adaptive)
     ise_psi_max: float = 0.9  # psi_max of Eq. 7 (control-adaptive)
     ise_eval_w: int = 3  # control-adaptive: number of last eval success rates averaged in Eq. 7
-    may_change_on_resume = ("resume eval_only checkpoint_freq runs_dir run_name threads cuda track wandb_project_name "
-                            "wandb_entity capture_video save_model log_freq progress_bar "
-                            "stop_at").split()  # placement, logging, where a run ends
 
-    def __post_init__(self):  # bad input exits naming the flag, before anything starts (components check their own)
-        rules = ((">= 1", lambda v: v >= 1, "total_timesteps batch_size buffer_size hier_buffer_size update_every "
-                  "eval_freq eval_episodes her_k hidden_dim log_freq"), ("> 0", lambda v: v > 0, "policy_lr q_lr"),
-                 (">= 0", lambda v: v >= 0, "learning_starts random_steps checkpoint_freq her_min_move"),
-                 ("in [0, 1]", lambda v: v is None or 0 <= v <= 1, "gamma tau per_beta0"),
-                 ("in (0, 1]", lambda v: 0 < v <= 1, "per_beta_z_sat"),
-                 (">= 0", lambda v: v >= 0, "exploration_noise policy_noise noise_clip"),
-                 (">= 1", lambda v: v >= 1, "policy_frequency"))  # the agent's own
-        bad = [f"--{k.replace('_', '-')} must be {rule}, got {getattr(self, k)}"
-               for rule, ok, keys in rules for k in keys.split() if not ok(getattr(self, k))]
-        bad += [f"--{k.replace('_', '-')} needs {m} (pip install {m})"
-                for k, m in (("capture_video", "moviepy"), ("track", "wandb")) if getattr(self, k) and not find_spec(m)]
-        curriculum.register_paper_mazes()
-        if self.env_id not in gym.registry:
-            bad.append(f"--env-id {self.env_id!r} is not a registered environment (e.g. PandaSlide-v3, FetchSlide-v4, "
-                       "PointMaze-S-v3, PointMaze-Wall-v3)")
-        if self.stop_at is not None and not 1 <= self.stop_at <= self.total_timesteps:
-            bad.append(f"--stop-at must be in [1, --total-timesteps {self.total_timesteps}], got {self.stop_at}")
-        if self.eval_only and self.resume is None:
-            bad.append("--eval-only needs --resume <checkpoint.pt>: the run whose policy it evaluates")
-        if bad:
-            sys.exit("error: " + "\nerror: ".join(bad))
+    def __post_init__(self):  # bad input exits naming the flag, before anything starts (check_args, after the loop)
+        check_args(self, ((">= 0", lambda v: v >= 0, "exploration_noise policy_noise noise_clip"),
+                          (">= 1", lambda v: v >= 1, "policy_frequency")))  # and the agent's own rules
 
 
 def make_env(args, evaluation=False, video_dir=None):
@@ -205,43 +183,11 @@ class Actor(nn.Module):
         return action.cpu().numpy()
 
 
-def evaluate(actor, eval_env, n_episodes, success_key, rng, episode, b_hier=None, global_step=0):
-    """Deterministic episodes on the c = 1 env (Algorithm 1 lines 32-34); success: the last step's. Given b_hier
-    (authors' protocol), each episode, recorded in the spare buffer `episode`, is offered to B_hier (lambda test)."""
-    results = []  # (success, return, length) per episode
-    for _ in range(n_episodes):
-        o, _ = eval_env.reset(seed=int(rng.integers(2**31)))
-        done = False
-        while not done:
-            action = actor.act(o, deterministic=True)
-            next_o, r, terminated, truncated, info = eval_env.step(action)
-            episode.add(o["observation"], o["achieved_goal"], o["desired_goal"], action, r,
-                        next_o["observation"], next_o["achieved_goal"], terminated)
-            o, done = next_o, terminated or truncated
-        if b_hier is not None:
-            b_hier.store_episode(episode.transitions(), episode.ret, global_step, training=False)  # lambda < R
-        results.append((float(info[success_key]), episode.ret, len(episode)))
-        episode.clear()
-    return tuple(float(x) for x in np.mean(results, axis=0))
-
-
 def main():
     args, ckpt = parse_args()  # with --resume, the checkpoint's configuration (the run machinery, after the loop)
+    env, eval_env, (compute_reward, compute_terminated, success_key), H, args = open_envs(args)  # H: the horizon
 
-    # TRY NOT TO MODIFY: the envs, resolved defaults (recorded in args.json), the components
-    try:
-        env, eval_env = make_env(args), make_env(args, evaluation=True)
-        compute_reward, compute_terminated, success_key = curriculum.goal_env_functions(env, args.success_ends_episode)
-    except (gym.error.Error, ValueError, TypeError) as e:
-        sys.exit(f"error: cannot build --env-id {args.env_id!r} with --ise {args.ise}: {e}")
-    H = env.spec.max_episode_steps  # the horizon
-    if H is None:
-        sys.exit(f"error: --env-id {args.env_id!r} has no time limit (max_episode_steps); HiER needs episodes")
-    resolved = {"gamma": 1.0 if curriculum.env_family(env) == "maze" else 0.95, "hier_lambda_start": -float(H),
-                "hier_lambda_end": -H / 5.0, "hier_ama_lambda0": -float(H), "hier_ama_lambda_max": -H / 5.0,
-                "hier_xi_mode": "prioritized" if args.per else "fix",
-                "ise_delta": curriculum.DEFAULT_DELTA.get(args.ise)}  # gamma 1 on the mazes: paper, Section V-E
-    args = replace(args, **{k: v for k, v in resolved.items() if getattr(args, k) is None})
+    # ALGO LOGIC: the components (Algorithm 1 lines 1-5): the c schedule, B_ser, B_hier, the episode buffer E
     goal_dim, act_dim = env.observation_space["desired_goal"].shape[0], env.action_space.shape[0]
     obs_dim = env.observation_space["observation"].shape[0] + goal_dim  # the networks' input: observation, goal
     try:
@@ -402,8 +348,56 @@ def main():
     run.finish(last_step, env, eval_env)
 
 
+def evaluate(actor, eval_env, n_episodes, success_key, rng, episode, b_hier=None, global_step=0):
+    """Deterministic episodes on the c = 1 env (Algorithm 1 lines 32-34); success: the last step's. Given b_hier
+    (authors' protocol), each episode, recorded in the spare buffer `episode`, is offered to B_hier (lambda test)."""
+    results = []  # (success, return, length) per episode
+    for _ in range(n_episodes):
+        o, _ = eval_env.reset(seed=int(rng.integers(2**31)))
+        done = False
+        while not done:
+            action = actor.act(o, deterministic=True)
+            next_o, r, terminated, truncated, info = eval_env.step(action)
+            episode.add(o["observation"], o["achieved_goal"], o["desired_goal"], action, r,
+                        next_o["observation"], next_o["achieved_goal"], terminated)
+            o, done = next_o, terminated or truncated
+        if b_hier is not None:
+            b_hier.store_episode(episode.transitions(), episode.ret, global_step, training=False)  # lambda < R
+        results.append((float(info[success_key]), episode.ret, len(episode)))
+        episode.clear()
+    return tuple(float(x) for x in np.mean(results, axis=0))
+
+
 # TRY NOT TO MODIFY: the run machinery, the same in the three agent files: --resume's configuration, --eval-only,
 # the run folder and its lock, TensorBoard, eval.csv and summary.json, checkpoints, signals
+def check_args(args, agent_rules):
+    """Bad input exits naming the flag, before anything starts (each component checks its own parameters)."""
+    rules = ((">= 1", lambda v: v >= 1, "total_timesteps batch_size buffer_size hier_buffer_size update_every "
+              "eval_freq eval_episodes her_k hidden_dim log_freq"), ("> 0", lambda v: v > 0, "policy_lr q_lr"),
+             (">= 0", lambda v: v >= 0, "learning_starts random_steps checkpoint_freq her_min_move"),
+             ("in [0, 1]", lambda v: v is None or 0 <= v <= 1, "gamma tau per_beta0"),
+             ("in (0, 1]", lambda v: 0 < v <= 1, "per_beta_z_sat"), *agent_rules)
+    bad = [f"--{k.replace('_', '-')} must be {rule}, got {getattr(args, k)}"
+           for rule, ok, keys in rules for k in keys.split() if not ok(getattr(args, k))]
+    bad += [f"--{k.replace('_', '-')} needs {m} (pip install {m})"
+            for k, m in (("capture_video", "moviepy"), ("track", "wandb")) if getattr(args, k) and not find_spec(m)]
+    curriculum.register_paper_mazes()
+    if args.env_id not in gym.registry:
+        bad.append(f"--env-id {args.env_id!r} is not a registered environment (e.g. PandaSlide-v3, FetchSlide-v4, "
+                   "PointMaze-S-v3, PointMaze-Wall-v3)")
+    if args.stop_at is not None and not 1 <= args.stop_at <= args.total_timesteps:
+        bad.append(f"--stop-at must be in [1, --total-timesteps {args.total_timesteps}], got {args.stop_at}")
+    if args.eval_only and args.resume is None:
+        bad.append("--eval-only needs --resume <checkpoint.pt>: the run whose policy it evaluates")
+    if bad:
+        sys.exit("error: " + "\nerror: ".join(bad))
+
+
+# the flags that --resume lets change: placement, logging, where a run ends
+MAY_CHANGE_ON_RESUME = ("resume eval_only checkpoint_freq runs_dir run_name threads cuda track wandb_project_name "
+                        "wandb_entity capture_video save_model log_freq progress_bar stop_at").split()
+
+
 def parse_args():
     """The flags, and the checkpoint of --resume (None without): its saved configuration with the flags given now on
     top of it, refused where they change more than placement or logging."""
@@ -427,10 +421,29 @@ def parse_args():
     if args.eval_only:  # watching a policy: as many episodes as asked for
         saved = replace(saved, eval_episodes=args.eval_episodes)
     diff = [f"--{k.replace('_', '-')}: checkpoint {v!r}, now {getattr(args, k)!r}"
-            for k, v in asdict(saved).items() if k not in Args.may_change_on_resume and getattr(args, k) != v]
+            for k, v in asdict(saved).items() if k not in MAY_CHANGE_ON_RESUME and getattr(args, k) != v]
     if diff:
         sys.exit("error: --resume refuses a changed configuration:\n  " + "\n  ".join(diff))
     return args, ckpt
+
+
+def open_envs(args):
+    """The training and evaluation envs, their reward / termination / success functions, the horizon H, and Args
+    with the defaults that follow from the env (recorded in args.json; gamma 1 on the mazes: paper, Section V-E)."""
+    try:
+        env, eval_env = make_env(args), make_env(args, evaluation=True)
+        goal_functions = curriculum.goal_env_functions(env, args.success_ends_episode)
+    except (gym.error.Error, ValueError, TypeError) as e:
+        sys.exit(f"error: cannot build --env-id {args.env_id!r} with --ise {args.ise}: {e}")
+    H = env.spec.max_episode_steps  # the horizon
+    if H is None:
+        sys.exit(f"error: --env-id {args.env_id!r} has no time limit (max_episode_steps); HiER needs episodes")
+    resolved = {"gamma": 1.0 if curriculum.env_family(env) == "maze" else 0.95, "hier_lambda_start": -float(H),
+                "hier_lambda_end": -H / 5.0, "hier_ama_lambda0": -float(H), "hier_ama_lambda_max": -H / 5.0,
+                "hier_xi_mode": "prioritized" if args.per else "fix",
+                "ise_delta": curriculum.DEFAULT_DELTA.get(args.ise)}
+    args = replace(args, **{k: v for k, v in resolved.items() if getattr(args, k) is None})
+    return env, eval_env, goal_functions, H, args
 
 
 def eval_only(args, ckpt, actor, eval_env, success_key, rng, episode):

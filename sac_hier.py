@@ -392,13 +392,13 @@ def check_args(args, agent_rules):
     bad += [f"--{k.replace('_', '-')} needs {m} (pip install {m})"
             for k, m in (("capture_video", "moviepy"), ("track", "wandb")) if getattr(args, k) and not find_spec(m)]
     curriculum.register_paper_mazes()
-    if args.env_id not in gym.registry:
-        bad.append(f"--env-id {args.env_id!r} is not a registered environment (e.g. PandaSlide-v3, FetchSlide-v4, "
-                   "PointMaze-S-v3, PointMaze-Wall-v3)")
-    if args.stop_at is not None and not 1 <= args.stop_at <= args.total_timesteps:
-        bad.append(f"--stop-at must be in [1, --total-timesteps {args.total_timesteps}], got {args.stop_at}")
-    if args.eval_only and args.resume is None:
-        bad.append("--eval-only needs --resume <checkpoint.pt>: the run whose policy it evaluates")
+    bad += [message for failed, message in (
+        (args.env_id not in gym.registry, f"--env-id {args.env_id!r} is not a registered environment (e.g. "
+         "PandaSlide-v3, FetchSlide-v4, PointMaze-S-v3, PointMaze-Wall-v3)"),
+        (args.stop_at is not None and not 1 <= args.stop_at <= args.total_timesteps,
+         f"--stop-at must be in [1, --total-timesteps {args.total_timesteps}], got {args.stop_at}"),
+        (args.eval_only and args.resume is None,
+         "--eval-only needs --resume <checkpoint.pt>: the run whose policy it evaluates")) if failed]
     if bad:
         sys.exit("error: " + "\nerror: ".join(bad))
 
@@ -414,19 +414,19 @@ def parse_args():
     args = tyro.cli(Args)
     if not args.resume:
         return args, None
+    refused = f"error: --resume {args.resume!r}"
     try:  # weights_only: tensors and plain data; a file holding any other pickled object is refused unread
         ckpt = torch.load(args.resume, map_location="cpu", weights_only=True)
-        saved_algo = ckpt["args"]["algo"]
-        if saved_algo != ALGO:
-            sys.exit(f"error: --resume {args.resume!r}: written by {saved_algo}_hier.py, not {ALGO}_hier.py")
+        if ckpt["args"]["algo"] != ALGO:
+            sys.exit(f"{refused}: written by {ckpt['args']['algo']}_hier.py, not {ALGO}_hier.py")
         saved = Args(**{f.name: ckpt["args"][f.name] for f in fields(Args)})
-    except Exception as e:  # truncated, foreign, or holding objects
-        objects = re.findall(r"GLOBAL ([\w.]+)", str(e))  # what torch refused to load
+    except Exception as e:  # truncated, foreign, or holding objects (torch's message names them)
+        objects = ", ".join(re.findall(r"GLOBAL ([\w.]+)", str(e)))
         if objects:
-            sys.exit(f"error: --resume {args.resume!r} holds objects other than tensors and plain data "
-                     f"({', '.join(objects)}): refused, nothing in it ran")
+            sys.exit(f"{refused} holds objects other than tensors and plain data ({objects}): refused, "
+                     "nothing in it ran")
         reason = type(e).__name__ if isinstance(e, pickle.UnpicklingError) else f"{type(e).__name__}: {e}"
-        sys.exit(f"error: --resume {args.resume!r} is not a readable checkpoint ({reason})")
+        sys.exit(f"{refused} is not a readable checkpoint ({reason})")
     args = tyro.cli(Args, default=replace(saved, resume=args.resume, progress_bar=args.progress_bar))
     if args.eval_only:  # watching a policy: as many episodes as asked for
         saved = replace(saved, eval_episodes=args.eval_episodes)
@@ -481,8 +481,7 @@ class Run:
     def __init__(self, args, ckpt, H):
         self.args, self.ckpt = args, ckpt
         name = args.run_name or f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-        self.dir = os.path.dirname(os.path.abspath(args.resume)) if ckpt else os.path.join(args.runs_dir, name)
-        base_dir = self.dir
+        self.dir = base = os.path.dirname(os.path.abspath(args.resume)) if ckpt else os.path.join(args.runs_dir, name)
         named = bool(ckpt or args.run_name)
         try:
             for n in itertools.count(2):  # a default name never collides: if its folder exists, the next, __2, __3, ...
@@ -492,25 +491,24 @@ class Run:
                 except FileExistsError:
                     if named:
                         raise
-                    self.dir = f"{base_dir}__{n}"
-            if self.dir != base_dir:
-                print(f"the run folder {base_dir!r} exists: this run is {self.dir!r}", flush=True)
+                    self.dir = f"{base}__{n}"
+            if self.dir != base:
+                print(f"the run folder {base!r} exists: this run is {self.dir!r}", flush=True)
             self.ckpt_path = os.path.join(self.dir, "checkpoint.pt")
-            lock = open(os.path.join(self.dir, "run.lock"), "a+")
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)  # held until this process ends
+            self.lock = open(os.path.join(self.dir, "run.lock"), "a+")
+            fcntl.flock(self.lock, fcntl.LOCK_EX | fcntl.LOCK_NB)  # held until this process ends
             if not ckpt and {"args.json", "checkpoint.pt"} & set(os.listdir(self.dir)):
                 sys.exit(f"error: the run folder {self.dir!r} (--runs-dir, --run-name) holds a run already: continue "
                          f"it with --resume {self.ckpt_path}, or start a new run with another --run-name")
-            lock.truncate(0)
-            print(os.getpid(), end="", file=lock, flush=True)  # the owner's pid, for the message below
-            self.lock = lock
+            self.lock.truncate(0)
+            print(os.getpid(), end="", file=self.lock, flush=True)  # the owner's pid, for the message below
             if not ckpt:
                 with open(os.path.join(self.dir, "args.json"), "w") as f:
                     json.dump({**asdict(args), "algo": ALGO, "run_name": os.path.basename(self.dir), "horizon": H},
                               f, indent=2)
             self.eval_file = open(os.path.join(self.dir, "eval.csv"), "w", newline="")
         except BlockingIOError:
-            sys.exit(f"error: the run folder {self.dir!r} is in use by pid {open(lock.name).read() or '?'}; "
+            sys.exit(f"error: the run folder {self.dir!r} is in use by pid {open(self.lock.name).read() or '?'}; "
                      "left untouched")
         except OSError as e:
             sys.exit(f"error: --runs-dir {args.runs_dir!r}: cannot write the run folder {self.dir!r} ({e.strerror})")
@@ -566,14 +564,13 @@ class Run:
             self.writer.add_scalar(f"charts/{k}", float(v), global_step)
         self.stats["ep_count"] += 1
 
-    def log_eval(self, global_step, results):
-        row = [global_step, *results]  # success rate, mean return, mean length
-        self.stats["last_eval"] = row[1]
-        self.stats["best_eval"] = max(self.stats["best_eval"] or 0.0, row[1])
-        self.eval_rows.append(row)
-        self.eval_csv.writerow(row)
+    def log_eval(self, global_step, results):  # results: success rate, mean return, mean length
+        self.stats["last_eval"] = results[0]
+        self.stats["best_eval"] = max(self.stats["best_eval"] or 0.0, results[0])
+        self.eval_rows.append([global_step, *results])
+        self.eval_csv.writerow(self.eval_rows[-1])
         self.eval_file.flush()
-        self.bar.set_postfix_str(f"eval/success_rate={row[1]:.3g}", refresh=False)
+        self.bar.set_postfix_str(f"eval/success_rate={results[0]:.3g}", refresh=False)
         for k, v in zip(("success_rate", "mean_return", "mean_length"), results):
             self.writer.add_scalar(f"eval/{k}", v, global_step)
 

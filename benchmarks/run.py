@@ -38,6 +38,7 @@ import uuid
 from dataclasses import dataclass
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import scalars  # noqa: E402
 from labels import ISE_MODES, Config, parse_config, reserved  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -48,7 +49,8 @@ MAZES = ["PointMaze-Wall-v3", "PointMaze-S-v3"]
 SLIDE = ["PandaSlide-v3"]
 PAPER_BUDGET = {"total_timesteps": 500_000, "eval_freq": 10_000, "eval_episodes": 100, "seeds": list(range(1, 11))}
 PACKAGES = ("torch", "numpy", "gymnasium", "gymnasium-robotics", "mujoco", "pybullet", "panda-gym")  # in config.json
-EXPORTED = ("eval.csv", "args.json", "config.json", "summary.json")  # --export: no checkpoint, log, events or lock
+EXPORTED = ("eval.csv", "args.json", "config.json", "summary.json", "patch.diff", "scalars.csv")  # no checkpoint,
+# log, events or lock: scalars.csv is what --export reads from the events, patch.diff a modified checkout's diff
 
 # ----------------------------------------------------------------------------- presets
 
@@ -160,14 +162,15 @@ def expand(grid, results, python=sys.executable, script_dir=ROOT, checkpoint_fre
 
 
 def script_commit(script):
-    """The git commit of the script's checkout (+ " (modified)" if it or its modules differ); None outside git."""
+    """(the git commit of the script's checkout, + " (modified)" if it or its modules differ; the diff of those, or
+    ""); (None, "") outside git."""
     where = {"cwd": os.path.dirname(script), "capture_output": True, "text": True}
     head = subprocess.run(["git", "rev-parse", "HEAD"], **where)
     if head.returncode != 0:
-        return None
+        return None, ""
     code = [os.path.basename(script), "buffers.py", "curriculum.py"]
-    clean = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *code], **where)
-    return head.stdout.strip() + ("" if clean.returncode == 0 else " (modified)")
+    diff = subprocess.run(["git", "diff", "HEAD", "--", *code], **where).stdout
+    return head.stdout.strip() + (" (modified)" if diff else ""), diff
 
 
 def read_json(path):
@@ -207,7 +210,7 @@ def write_config(run, here=True):
     path = os.path.join(run.run_dir, "config.json")
     old = read_json(path)
     commits, machines = old.get("commits", []), old.get("machines", [])
-    commit = script_commit(run.script)
+    commit, diff = script_commit(run.script)
     if commits[-1:] != [commit]:
         commits.append(commit)
     now = machine(run.command[0]) if here else None
@@ -215,6 +218,10 @@ def write_config(run, here=True):
         machines.append(now)
     config = {"config": run.config.label, "script": os.path.basename(run.script), "env_id": run.env_id}
     config.update(seed=run.seed, commits=commits, machines=machines, command=list(run.command))
+    if diff:  # a modified checkout: its diff against the commit, beside config.json
+        with open(os.path.join(run.run_dir, "patch.diff"), "w") as f:
+            f.write(diff)
+        config["patch"] = "patch.diff"
     with open(path + ".tmp", "w") as f:
         json.dump(config, f, indent=2)
     os.replace(path + ".tmp", path)
@@ -611,9 +618,11 @@ def export(runs, results, script_dir, dest):
             continue
         exported.append(run)
         os.makedirs(os.path.join(dest, run.name), exist_ok=True)
+        if glob.glob(os.path.join(run.run_dir, "events.out.tfevents.*")):
+            scalars.write(scalars.ours(run.run_dir), run.run_dir)
         for name in [f for f in EXPORTED if os.path.exists(os.path.join(run.run_dir, f))]:
             tmp = os.path.join(dest, run.name, name + ".tmp")
-            if name == "eval.csv":
+            if not name.endswith(".json"):
                 shutil.copyfile(os.path.join(run.run_dir, name), tmp)
             else:
                 with open(os.path.join(run.run_dir, name)) as f:

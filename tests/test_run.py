@@ -11,6 +11,7 @@ import sys
 import textwrap
 import time
 
+import pandas as pd
 import pytest
 from conftest import SLOW_SCRIPT
 
@@ -507,8 +508,11 @@ def test_export_copies_what_describes_the_runs_with_machine_free_paths(tmp_path,
                      "2 of 3 runs exported to out/runs"]
     out = tmp_path / "out" / "runs"
     assert sorted(os.listdir(out)) == sorted([done.name, under_way.name])
-    assert sorted(os.listdir(out / done.name)) == ["args.json", "config.json", "eval.csv", "summary.json"]
-    assert sorted(os.listdir(out / under_way.name)) == ["args.json", "config.json", "eval.csv"]
+    assert sorted(os.listdir(out / done.name)) == ["args.json", "config.json", "eval.csv", "scalars.csv",
+                                                   "summary.json"]
+    assert sorted(os.listdir(out / under_way.name)) == ["args.json", "config.json", "eval.csv", "scalars.csv"]
+    scalars = pd.read_csv(out / done.name / "scalars.csv")  # an unreadable events file: the steps, no values
+    assert scalars.global_step.tolist() == [1000, 2000] and scalars.drop(columns="global_step").isna().all().all()
     for r in (done, under_way):
         text = {f: (out / r.name / f).read_text() for f in os.listdir(out / r.name)}
         assert text["eval.csv"] == (results / r.name / "eval.csv").read_text()

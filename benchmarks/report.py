@@ -2,7 +2,7 @@
 
     python benchmarks/report.py RESULTS_DIR [...] --out benchmarks/results/report [--metric best|last] [--reps 2000]
         [--seed 0] [--readme README.md [docs/fidelity.md ...]] [--pair "X vs Y" ...] [--no-plots]
-        [--side-by-side NAME=DIR ...]
+        [--side-by-side NAME=DIR ... [--side-pair "X > Y" ...] [--side-block NAME]]
 
 What it reads, scores and writes: docs/reproducing.md#the-report.
 """
@@ -24,6 +24,7 @@ import pandas as pd
 import seaborn as sns
 from matplotlib import pyplot as plt
 from rliable import library, metrics, plot_utils
+from scipy import stats
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
@@ -37,6 +38,7 @@ BLOCKS = {"results": (START_MARKER, END_MARKER), "side-by-side": (SIDE_START, SI
 METRICS = {"iqm": "IQM", "mean": "Mean", "median": "Median", "og": "OG"}
 CI = ("", "_lo", "_hi")  # the columns of an estimate x: x, x_lo, x_hi (point, 95% CI)
 SIDE_SCORES = {"best": "best success", "auc": "mean success over the evaluations (AUC)"}
+SIDE_SHORT = {"best": "best", "auc": "AUC"}  # SIDE_SCORES in a column name
 PAPER = pd.read_csv(os.path.join(HERE, "paper_results.csv"), comment="#")
 PAPER_STEPS, PAPER_SEEDS = 500_000, 10
 F3 = "{:.3f}".format
@@ -163,12 +165,12 @@ def score_matrix(runs, metric, envs):
     return mat[list(envs)].to_numpy(dtype=float), n
 
 
-def learning_curve(evals, grid, reps, seed):
-    """Mean success of the runs on ``grid`` with 95% bootstrap CIs; a run counts only between its evaluations."""
+def learning_curve(evals, grid, reps, seed, column="success_rate"):
+    """Mean ``column`` of the runs on ``grid`` with 95% bootstrap CIs; a run counts only between its evaluations."""
     mat = np.full((evals.run.nunique(), grid.size), np.nan)
     for i, (_, ev) in enumerate(evals.groupby("run")):
         inside = (grid >= ev.global_step.min()) & (grid <= ev.global_step.max())
-        mat[i, inside] = np.interp(grid[inside], ev.global_step, ev.success_rate)
+        mat[i, inside] = np.interp(grid[inside], ev.global_step, ev[column])
     avail, est = ~np.isnan(mat), np.full((3, grid.size), np.nan)
     for rows in {tuple(col) for col in avail.T if col.any()}:
         cols = (avail.T == rows).all(axis=1)
@@ -346,18 +348,23 @@ def _legend(ax, n):
     ax.legend(fontsize="small", **({"loc": "upper left", "bbox_to_anchor": (1.02, 1.0)} if n > 6 else {}))
 
 
-def plot_curves(evals, by, order, title, path, reps, seed):
-    """Learning curves of the evals of each ``by`` value (in ``order``) with 95% CIs, on one grid."""
-    groups = dict(tuple(evals.groupby(by)))
+def curves_on(ax, evals, by, order, reps, seed, column="success_rate", ylabel="success rate"):
+    """Mean ``column`` of the evals of each ``by`` value (in ``order``) with 95% CIs, on one grid, into ``ax``."""
+    groups = dict(tuple(evals.dropna(subset=[column]).groupby(by)))
     groups = {k: groups[k] for k in order if k in groups}
     grid = curve_grid(evals)
-    curves = {f"{k} (n={ev.run.nunique()})": learning_curve(ev, grid, reps, seed) for k, ev in groups.items()}
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    curves = {f"{k} (n={ev.run.nunique()})": learning_curve(ev, grid, reps, seed, column) for k, ev in groups.items()}
     mean, ci = {k: c["mean"] for k, c in curves.items()}, {k: (c.lo, c.hi) for k, c in curves.items()}
-    kw = {"xlabel": "global step", "ylabel": "success rate", "labelsize": "medium", "ticklabelsize": "medium"}
+    kw = {"xlabel": "global step", "ylabel": ylabel, "labelsize": "medium", "ticklabelsize": "medium"}
     plot_utils.plot_sample_efficiency_curve(grid, mean, ci, ax=ax, marker="", linewidth=1.8, **kw)
-    ax.set(title=title, ylim=(-0.02, 1.02))
     _legend(ax, len(curves))
+
+
+def plot_curves(evals, by, order, title, path, reps, seed):
+    """Learning curves of the evals of each ``by`` value (in ``order``) with 95% CIs, on one grid."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    curves_on(ax, evals, by, order, reps, seed)
+    ax.set(title=title, ylim=(-0.02, 1.02))
     _save(fig, path)
 
 
@@ -562,23 +569,25 @@ def replace_between_markers(text, block, start=START_MARKER, end=END_MARKER):
 
 
 def readme_targets(paths, blocks):
-    """{block: the files of ``paths`` holding its markers} for each of ``blocks``, or ReportError before any work."""
-    held = {b: [] for b in BLOCKS}
+    """{block: the files of ``paths`` holding its markers} for each of ``blocks`` ({name: (start, end)}), or
+    ReportError before any work."""
+    known = {**BLOCKS, **blocks}
+    held = {b: [] for b in known}
     for path in paths:
         if not os.path.isfile(path):
             raise ReportError(f"--readme file not found: {path}")
         text = pathlib.Path(path).read_text(encoding="utf-8")
-        found = [b for b, (start, end) in BLOCKS.items() if start in text or end in text]
+        found = [b for b, (start, end) in known.items() if start in text or end in text]
         if not found:
-            raise ReportError(f"--readme {path} holds no block markers ({', '.join(s for s, _ in BLOCKS.values())})")
+            raise ReportError(f"--readme {path} holds no block markers ({', '.join(s for s, _ in known.values())})")
         for b in found:
             try:
-                replace_between_markers(text, "", *BLOCKS[b])
+                replace_between_markers(text, "", *known[b])
             except ReportError as exc:
                 raise ReportError(f"--readme {path}: {exc}") from None
             held[b].append(path)
     for b in [b for b in blocks if not held[b]]:
-        raise ReportError(f"the {b} block has no file with its markers ('{BLOCKS[b][0]}') among --readme "
+        raise ReportError(f"the {b} block has no file with its markers ('{known[b][0]}') among --readme "
                           + " ".join(paths))
     return {b: held[b] for b in blocks}
 
@@ -616,11 +625,11 @@ def write_json(path, obj):
 # ----------------------------------------------------------------------------- side by side with the authors' code
 
 
-def side_by_side(sources, reps, seed):
+def side_by_side(sources, reps, seed, pairs=()):
     """Per (env, config) with runs of the reference (1st name), at matched budget, the IQMs of ``sources``
     ([(name, folder)]; a name given twice pools its folders, a folder given twice counts once) and whether they
-    agree with the reference; where the matched budget leaves runs out, a second entry (``every_run``) scores all
-    runs up to the step each of them reached."""
+    agree with the reference, and the tests of ``pairs`` ([(x, y)]: is x above y?); where the matched budget leaves
+    runs out, a second entry (``every_run``) scores all runs up to the step each of them reached."""
     sources = dict.fromkeys((name, os.path.abspath(root)) for name, root in sources)
     names = list(dict.fromkeys(name for name, _ in sources))
     evals = pd.concat([load_runs([root], need="config.json")[0].assign(source=name) for name, root in sources])
@@ -632,9 +641,10 @@ def side_by_side(sources, reps, seed):
         source_of, last = ev.groupby("run").source.first(), ev.groupby("run").global_step.max()
         scopes = [(cut, budget, short)] + ([at_matched_budget(ev, "run")] if short else [])  # every run: by run
         for i, (cut, budget, short) in enumerate(scopes):
-            rows = side_rows(per_run(cut).join(source_of, on="run"), names, reps, seed)
+            runs = per_run(cut).join(source_of, on="run")
+            rows, tests = side_rows(runs, names, reps, seed), side_tests(runs, pairs, reps, seed)
             left_out = [f"{source_of[r]}: {os.path.basename(r)} (evaluated up to {last[r]:,})" for r in short]
-            entries.append(dict(env_id=env, config=config, budget=budget, every_run=i > 0, rows=rows,
+            entries.append(dict(env_id=env, config=config, budget=budget, every_run=i > 0, rows=rows, tests=tests,
                                 left_out=left_out, evals=cut))
     return {"sources": names, "entries": entries}
 
@@ -653,12 +663,43 @@ def side_rows(runs, names, reps, seed):
     return rows
 
 
+def side_tests(runs, pairs, reps, seed):
+    """Per pair (x, y) of sources both in ``runs``, on each of SIDE_SCORES: P(X > Y) with its 95% CI (rliable's
+    probability of improvement) and the one-sided Mann-Whitney U test's p-value of X > Y (scipy)."""
+    tests = []
+    for x, y in [(x, y) for x, y in pairs if {x, y} <= set(runs.source)]:
+        test = {"x": x, "y": y, "n_x": int((runs.source == x).sum()), "n_y": int((runs.source == y).sum())}
+        for k in SIDE_SCORES:
+            a, b = (runs.loc[runs.source == s, [k]].to_numpy(float) for s in (x, y))
+            est = intervals({0: [a, b]}, metrics.probability_of_improvement, reps, seed)[0]
+            test.update({f"p_{k}{s}": est[i, 0] for i, s in enumerate(CI)})
+            test[f"mwu_{k}"] = stats.mannwhitneyu(a[:, 0], b[:, 0], alternative="greater").pvalue
+        tests.append(test)
+    return tests
+
+
+SCALAR_PANELS = {"hier_buffer_size": "B_hier rows", "train_success_rate": "training success rate (last 10 episodes)"}
+
+
 def plot_side_by_side(side, out, reps, seed):
-    """One learning-curve figure per (env, config): every source's mean success with its 95% bootstrap CI."""
+    """One learning-curve figure per (env, config): every source's mean success with its 95% bootstrap CI; and where
+    runs have scalars.csv (benchmarks/scalars.py), one of |B_hier| and the training success rate."""
     for e in [e for e in side["entries"] if not e["every_run"]]:  # an every_run entry: the same curves, shorter
         e["image"] = f"side_by_side_{_safe_name(e['env_id'])}_{_safe_name(e['config'])}.png"
         title = f"{e['env_id']}, {e['config']}: evaluation success rate (mean, 95% bootstrap CI)"
         plot_curves(e["evals"], "source", side["sources"], title, os.path.join(out, e["image"]), reps, seed)
+        files = {r: os.path.join(r, "scalars.csv") for r in e["evals"].run.unique()}
+        found = [pd.read_csv(p).assign(run=r) for r, p in files.items() if os.path.isfile(p)]
+        if not found:
+            continue
+        cut = e["evals"][["run", "source"]].drop_duplicates().merge(pd.concat(found), on="run")
+        cut = cut[cut.global_step <= e["budget"]]
+        e["scalars_image"] = e["image"].replace("side_by_side_", "side_by_side_scalars_")
+        fig, axes = plt.subplots(1, len(SCALAR_PANELS), figsize=(13, 4.5))
+        for ax, (column, ylabel) in zip(axes, SCALAR_PANELS.items()):
+            curves_on(ax, cut, "source", side["sources"], reps, seed, column, ylabel)
+        fig.suptitle(f"{e['env_id']}, {e['config']}: at each evaluation (mean, 95% bootstrap CI; runs with scalars)")
+        _save(fig, os.path.join(out, e["scalars_image"]))
 
 
 def render_side_by_side(side, image_prefix=""):
@@ -678,9 +719,23 @@ def render_side_by_side(side, image_prefix=""):
         if e["every_run"]:
             notes.append(f"- {e['env_id']} {e['config']}: the rows at {e['budget']:,} score every run, up to that step")
     lines = md_table(pd.DataFrame(rows)) + ([""] + notes if notes else [])
+    tests = []
+    for e in side["entries"]:
+        for t in e["tests"]:
+            cols = {"env": e["env_id"], "config": e["config"], "budget": f"{e['budget']:,}"}
+            cols.update({"X > Y": f"{t['x']} > {t['y']}", "runs X / Y": f"{t['n_x']} / {t['n_y']}"})
+            for k, v in SIDE_SCORES.items():
+                cols[f"P(X > Y), {v} [95% CI]"] = _est(t, f"p_{k}")[0]
+                cols[f"one-sided Mann-Whitney p, {SIDE_SHORT[k]}"] = f"{t[f'mwu_{k}']:.3f}"
+            tests.append(cols)
+    if tests:
+        lines += ["", *md_table(pd.DataFrame(tests))]
     for e in side["entries"]:
         if e.get("image"):
             lines += ["", f"![{e['env_id']} {e['config']} side by side]({image_prefix}{e['image']})"]
+        if e.get("scalars_image"):
+            lines += ["", f"![{e['env_id']} {e['config']}: B_hier and training success]({image_prefix}"
+                      f"{e['scalars_image']})"]
     return "\n".join(lines) + "\n"
 
 
@@ -699,15 +754,31 @@ def main(argv=None):
     p.add_argument("--pair", action="append", metavar="'X vs Y'", help="probability-of-improvement pair (repeatable)")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
     p.add_argument("--side-by-side", nargs="+", default=[], metavar="NAME=DIR", help="code bases' runs, 1st: reference")
+    p.add_argument("--side-pair", action="append", default=[], metavar="'X > Y'",
+                   help="side by side: P(X > Y) and a one-sided Mann-Whitney test of two NAMEs (repeatable)")
+    p.add_argument("--side-block", metavar="NAME", help="side by side: write the block between <!-- NAME:start/end -->"
+                   " markers of the --readme files, and no results block (a study beside the main one)")
     a = p.parse_args(argv)
     try:
-        # fail before any work if a block this run makes has no file with its markers
-        blocks = ["results", "side-by-side"] if a.side_by_side else ["results"]
-        targets = readme_targets(a.readme, blocks) if a.readme else {}
         sources = [tuple(x.split("=", 1)) for x in a.side_by_side]
         pairs = [tuple(x.strip() for x in text.split(" vs ")) for text in a.pair or []]
-        if any(len(x) != 2 or not all(x) for x in sources + pairs):
-            raise ReportError(f"expected --pair 'X vs Y' and --side-by-side NAME=DIR, got {a.pair}, {a.side_by_side}")
+        side_pairs = [tuple(x.strip() for x in text.split(" > ")) for text in a.side_pair]
+        if any(len(x) != 2 or not all(x) for x in sources + pairs + side_pairs):
+            raise ReportError(f"expected --pair 'X vs Y', --side-by-side NAME=DIR and --side-pair 'X > Y', got "
+                              f"{a.pair}, {a.side_by_side}, {a.side_pair}")
+        unknown = {n for pair in side_pairs for n in pair} - {name for name, _ in sources}
+        if unknown or (a.side_block and not sources):
+            raise ReportError(f"--side-pair and --side-block need --side-by-side with each NAME they use (unknown: "
+                              f"{', '.join(sorted(unknown)) or 'none'})")
+        side_block = a.side_block or "side-by-side"
+        side_markers = (f"<!-- {side_block}:start -->", f"<!-- {side_block}:end -->")
+        blocks = {"results": BLOCKS["results"]}
+        if a.side_block:  # a study of its own: its block only
+            blocks = {side_block: side_markers}
+        elif sources:
+            blocks[side_block] = side_markers
+        # fail before any work if a block this run makes has no file with its markers
+        targets = readme_targets(a.readme, blocks) if a.readme else {}
         evals, notes = load_runs(a.results_dirs)
         if evals.empty:
             raise ReportError(f"no runs found: no folder with eval.csv (with rows) and args.json in {a.results_dirs}")
@@ -721,14 +792,14 @@ def main(argv=None):
         for path in targets.get("results", []):  # image links relative to each file
             update_readme(path, render_front(summary, None if a.no_plots else image_prefix(path, a.out)))
         if sources:
-            side = side_by_side(sources, a.reps, a.seed)
+            side = side_by_side(sources, a.reps, a.seed, side_pairs)
             if not a.no_plots:
                 plot_side_by_side(side, a.out, a.reps, a.seed)
             entries = [{k: v for k, v in e.items() if k != "evals"} for e in side["entries"]]
             write_json(os.path.join(a.out, "side_by_side.json"), {**side, "entries": entries})
             pathlib.Path(a.out, "side_by_side.md").write_text(render_side_by_side(side), encoding="utf-8")
-            for path in targets.get("side-by-side", []):
-                update_readme(path, render_side_by_side(side, image_prefix(path, a.out)), SIDE_START, SIDE_END)
+            for path in targets.get(side_block, []):
+                update_readme(path, render_side_by_side(side, image_prefix(path, a.out)), *side_markers)
     except ReportError as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2

@@ -794,6 +794,46 @@ def test_side_by_side_matched_budget_iqm_auc_and_agreement(tmp_path):
     assert len(side["entries"]) == 2 and side["entries"][1]["every_run"]  # the short run: scored at 1000
 
 
+def test_side_by_side_tests_each_pair_one_sided_on_best_and_auc(tmp_path):
+    high, low = tmp_path / "high", tmp_path / "low"
+    for i in range(4):
+        write_export(high, f"r{i}", [0.5 + 0.1 * i, 0.6 + 0.1 * i])
+        write_export(low, f"r{i}", [0.1 * i, 0.05 * i])
+    sources = [("high", str(high)), ("low", str(low))]
+    side = report.side_by_side(sources, reps=REPS, seed=0, pairs=[("high", "low"), ("low", "high"), ("low", "x")])
+    (entry,) = side["entries"]
+    up, down = entry["tests"]  # a pair naming a source without runs is left out
+    assert (up["x"], up["y"], up["n_x"], up["n_y"]) == ("high", "low", 4, 4)
+    for k in ("best", "auc"):  # every run of high above every run of low: P = 1; exact one-sided p = 1 / C(8, 4)
+        assert up[f"p_{k}"] == up[f"p_{k}_lo"] == 1.0 and down[f"p_{k}"] == 0.0
+        assert up[f"mwu_{k}"] == pytest.approx(1 / 70) and down[f"mwu_{k}"] == pytest.approx(1.0)
+    md = report.render_side_by_side(side)
+    assert "| PandaPush-v3 | Baseline [HER] | 2,000 | high > low | 4 / 4 | 1.000 [1.000, 1.000] | 0.014 |" in md
+    assert "one-sided Mann-Whitney p, AUC" in md
+
+
+@pytest.mark.slow
+def test_side_block_writes_its_own_markers_and_the_scalars_figure(tmp_path, capsys):
+    a, b = tmp_path / "a", tmp_path / "b"
+    write_export(a, "r1", [0.2, 0.6])
+    write_export(b, "r1", [0.1, 0.3])
+    write_export(b, "r2", [0.0, 0.4])
+    (b / "r1" / "scalars.csv").write_text("global_step,hier_buffer_size,train_success_rate\n1000,50,0.1\n2000,90,0.2\n")
+    write_run(tmp_path / "ours", "s0", [0.1, 0.2], env_id="PandaPush-v3", config="Baseline [HER]")
+    doc = tmp_path / "fidelity.md"
+    doc.write_text("<!-- side-by-side:start -->\nmain\n<!-- side-by-side:end -->\n<!-- study:start -->\nold\n"
+                   "<!-- study:end -->\n")
+    argv = [str(tmp_path / "ours"), "--out", str(tmp_path / "out"), "--reps", "20", "--readme", str(doc),
+            "--side-by-side", f"a={a}", f"b={b}"]
+    assert report.main(argv + ["--side-pair", "a > c"]) == 2  # a name no --side-by-side gives
+    assert "unknown: c" in capsys.readouterr().err
+    assert report.main(argv + ["--side-pair", "a > b", "--side-block", "study"]) == 0
+    text = doc.read_text()
+    assert "main" in text and "old" not in text and "| a > b | 1 / 2 |" in text  # only the study's block changed
+    assert "](out/side_by_side_scalars_PandaPush-v3_Baseline_HER.png)" in text
+    assert (tmp_path / "out" / "side_by_side_scalars_PandaPush-v3_Baseline_HER.png").stat().st_size > 1000
+
+
 def test_figure_names_keep_configs_apart():
     names = {report._safe_name(c) for c in ("HiER [HER]", "HiER+ [HER]", "HiER [HER] [hier-include-eval=false]")}
     assert len(names) == 3 and all(re.fullmatch(r"[A-Za-z0-9._-]+", n) for n in names)

@@ -632,7 +632,8 @@ def side_by_side(sources, reps, seed, pairs=()):
     runs out, a second entry (``every_run``) scores all runs up to the step each of them reached."""
     sources = dict.fromkeys((name, os.path.abspath(root)) for name, root in sources)
     names = list(dict.fromkeys(name for name, _ in sources))
-    evals = pd.concat([load_runs([root], need="config.json")[0].assign(source=name) for name, root in sources])
+    found = [load_runs([root], need="config.json")[0].assign(source=name) for name, root in sources]
+    evals = pd.concat([ev for ev in found if not ev.empty])  # a source without runs yet adds none
     entries = []
     for (env, config), ev in evals.groupby(["env_id", "config"]):
         if names[0] not in set(ev.source):

@@ -5,6 +5,7 @@ import glob
 import json
 import os
 import re
+import shlex
 import subprocess
 import sys
 
@@ -99,3 +100,56 @@ def test_readme_results_block_is_the_report_of_committed_runs(tmp_path):
     committed = os.path.join(ROOT, "benchmarks", "results", "report", "summary.json")
     strict = json.load(open(committed), parse_constant=lambda c: pytest.fail(f"{c} in {committed}: not strict JSON"))
     assert strict == json.load(open(out / "summary.json")), f"{committed} is stale: {rerun}"
+
+
+# the PandaSlide-v3 HiER [HER] experiment to 1e5 steps (docs/fidelity.md, its last section): three arms of runs
+STUDY = os.path.join("benchmarks", "results", "fidelity-slide-hier")
+ARMS = {"authors": "authors' code", "ours": "ours", "ours-as-authors": "ours as authors"}
+
+
+def study_command():
+    """The report.py command docs/fidelity.md gives for the study, as an argument list."""
+    text = open(os.path.join(ROOT, "docs", "fidelity.md")).read()
+    command = text[text.index("python benchmarks/report.py benchmarks/results/fidelity-slide-hier") :].split("```")[0]
+    return shlex.split(command.replace("\\\n", " "))[1:]
+
+
+def test_study_runs_name_their_code_seed_and_patch():
+    for arm in ARMS:
+        for path in glob.glob(os.path.join(ROOT, STUDY, arm, "*", "config.json")):
+            config, d = json.load(open(path)), os.path.dirname(path)
+            assert (config["config"], config["env_id"]) == ("HiER [HER]", "PandaSlide-v3"), path
+            assert isinstance(config["seed"], int), path
+            steps = [int(line.split(",")[0]) for line in open(os.path.join(d, "eval.csv")).read().split()[1:]]
+            assert steps == list(range(10_000, 100_001, 10_000))[: len(steps)] and steps, path  # cut at 1e5
+            if arm == "authors":
+                assert "493a387" in config["code"] and os.path.isfile(os.path.join(d, "config.yaml")), path
+                continue
+            assert len(config["commits"][-1].split()[0]) == 40, path
+            patched = arm == "ours-as-authors"
+            assert config["commits"][-1].endswith(" (modified)") == patched == (config.get("patch") == "patch.diff")
+            if patched:  # the run's own diff is the arm's patch
+                assert open(os.path.join(d, "patch.diff")).read() == open(os.path.join(ROOT, STUDY, arm,
+                                                                                       "patch.diff")).read(), path
+
+
+def test_study_command_reads_the_three_arms():
+    argv = study_command()
+    sources = [argv[i + 1] for i, a in enumerate(argv) if a == "--side-by-side"]
+    assert sources and [f"{name}={STUDY}/{arm}" for arm, name in ARMS.items()] == argv[argv.index(sources[0]):][:3]
+
+
+@pytest.mark.slow
+def test_study_block_is_the_report_of_committed_runs(tmp_path):
+    fidelity = tmp_path / "fidelity.md"
+    fidelity.write_text(open(os.path.join(ROOT, "docs", "fidelity.md")).read())
+    argv = study_command()
+    argv[argv.index("--out") + 1] = str(tmp_path / "out")
+    argv[argv.index("--readme") + 1] = str(fidelity)
+    subprocess.run([sys.executable, *argv, "--no-plots"], cwd=ROOT, check=True, capture_output=True, text=True)
+    block = ("<!-- fidelity-slide-hier:start -->", "<!-- fidelity-slide-hier:end -->")
+    assert results_block(fidelity, *block) == results_block(os.path.join(ROOT, "docs", "fidelity.md"), *block), (
+        "docs/fidelity.md's fidelity-slide-hier block is stale: rerun its report.py command")
+    figures = [os.path.join(ROOT, STUDY, "report", f) for f in ("side_by_side_PandaSlide-v3_HiER_HER.png",
+                                                              "side_by_side_scalars_PandaSlide-v3_HiER_HER.png")]
+    assert all(os.path.getsize(f) > 1000 for f in figures), figures

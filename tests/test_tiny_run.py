@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import pytest
 from conftest import ROOT, TINY, read_eval, run_script
 
 
@@ -31,6 +32,23 @@ def test_eval_freq_beyond_the_budget_evaluates_at_the_end(agent, tmp_path):
     assert [r[0] for r in read_eval(run_dir)] == ["global_step", "300"]
     summary = json.loads(open(os.path.join(run_dir, "summary.json")).read(), parse_constant=lambda c: 1 / 0)
     assert summary["best_success_rate"] == summary["last_success_rate"] == float(read_eval(run_dir)[1][1])
+
+
+@pytest.mark.slow
+def test_stop_at_cuts_the_run_and_keeps_its_schedules(agent, tmp_path):
+    flags = TINY + ["--env-id", "PandaPush-v3", "--hier", "--seed", "2"]
+    (tmp_path / "full").mkdir()
+    (tmp_path / "cut").mkdir()
+    full, full_dir = run_script(agent, flags, tmp_path / "full")
+    cut, cut_dir = run_script(agent, flags + ["--stop-at", "200"], tmp_path / "cut")
+    assert full.returncode == cut.returncode == 0, cut.stderr[-3000:]
+    rows = read_eval(cut_dir)
+    assert [r[0] for r in rows] == ["global_step", "150", "200"]  # the evaluations, then one at the stop
+    assert rows[1] == read_eval(full_dir)[1]  # the same run up to the stop
+    summary = json.loads(open(os.path.join(cut_dir, "summary.json")).read(), parse_constant=lambda c: 1 / 0)
+    assert summary["global_step"] == 200
+    lam = [line for line in cut.stdout.splitlines() if line.startswith("global_step=200 ")]
+    assert "hier/lambda=-16.6667" in lam[0]  # Eq. 2 over T = 300 (z_sat 0.8): -50 + 40 * 200 / 240
 
 
 def test_unwritable_runs_dir_is_a_clear_error(agent, tmp_path):

@@ -110,7 +110,10 @@ def time_gemm(op, shapes, strides, threads, repeats=200):
     torch.set_num_threads(threads)
     func = {"aten.mm.default": torch.mm, "aten.addmm.default": torch.addmm, "aten.bmm.default": torch.bmm,
             "aten.baddbmm.default": torch.baddbmm}[op]
-    args = [torch.empty_strided(shape, stride).uniform_(-1, 1) for shape, stride in zip(shapes, strides)]
+    args = []
+    for shape, stride in zip(shapes, strides):  # stride 0: an expanded operand, as the stacked critics' input
+        storage = torch.rand(1 + sum((n - 1) * st for n, st in zip(shape, stride)))
+        args.append(torch.as_strided(storage, shape, stride))
     for _ in range(20):
         func(*args)
     times = []

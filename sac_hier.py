@@ -419,7 +419,8 @@ def parse_args():
         ckpt = torch.load(args.resume, map_location="cpu", weights_only=True)
         if ckpt["args"]["algo"] != ALGO:
             sys.exit(f"{refused}: written by {ckpt['args']['algo']}_hier.py, not {ALGO}_hier.py")
-        saved = Args(**{f.name: ckpt["args"][f.name] for f in fields(Args)})
+        # a flag newer than the checkpoint (--stop-at) takes its default
+        saved = Args(**{f.name: ckpt["args"][f.name] for f in fields(Args) if f.name in ckpt["args"]})
     except Exception as e:  # truncated, foreign, or holding objects (torch's message names them)
         objects = ", ".join(re.findall(r"GLOBAL ([\w.]+)", str(e)))
         if objects:

@@ -2,8 +2,7 @@
 
     python benchmarks/throughput.py --quick    # ~12 min; python benchmarks/throughput.py: ~40 min (--out: the JSON)
 
-What it runs, the two modes (all-cores, two-runs), how steps/s and ms per update are measured and what the floor
-is (the machine's own bound on a SAC run's steps/s, measured in the same run): docs/speed.md.
+What it runs, the two modes (all-cores, two-runs) and how steps/s and ms per update are measured: docs/speed.md.
 """
 
 import argparse
@@ -13,12 +12,10 @@ import os
 import platform
 import pstats
 import re
-import runpy
 import statistics
 import subprocess
 import sys
 import tempfile
-import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ENV_ID, LEARNING_STARTS, LOG_FREQ, SB3_GRADIENT_STEPS = "PandaSlide-v3", 1000, 250, 50
@@ -69,120 +66,6 @@ def update_ms(name, profile):
     sys.exit(f"{name}: no function {func} of {file} in {profile}")
 
 
-GEMMS = {"aten.mm.default", "aten.addmm.default", "aten.bmm.default", "aten.baddbmm.default"}
-
-
-def record_gemms(steps=400):
-    """{(op, shapes, strides): calls per env step} of the matrix products a short sac_hier.py run makes once learning
-    has started (one update per env step: update_every updates every update_every steps), recorded as dispatched."""
-    import torch
-    from torch.utils._python_dispatch import TorchDispatchMode
-
-    calls = {}
-
-    class Record(TorchDispatchMode):
-        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-            if str(func) in GEMMS:
-                tensors = [a for a in args if isinstance(a, torch.Tensor)]
-                key = (str(func), tuple(tuple(t.shape) for t in tensors), tuple(t.stride() for t in tensors))
-                calls[key] = calls.get(key, 0) + 1
-            return func(*args, **(kwargs or {}))
-
-    with tempfile.TemporaryDirectory() as tmp:
-        argv = [PROGRAMS["sac"][0], "--env-id", ENV_ID, "--hier", "--ise", "self-paced", "--total-timesteps",
-                str(steps), "--random-steps", "0", "--learning-starts", "0", "--eval-freq", str(10 * steps),
-                "--eval-episodes", "1", "--checkpoint-freq", "0", "--runs-dir", tmp, "--log-freq", str(steps),
-                "--no-progress-bar"]  # the one evaluation episode at the end: 50 acting passes more
-        old = sys.argv, sys.path
-        sys.argv, sys.path = argv, [ROOT, *sys.path]  # the script as `python sac_hier.py ...` runs it
-        try:
-            with Record():
-                runpy.run_path(os.path.join(ROOT, argv[0]), run_name="__main__")
-        finally:
-            sys.argv, sys.path = old
-    return {k: n / steps for k, n in calls.items()}
-
-
-def time_gemm(op, shapes, strides, threads, repeats=200):
-    """Median seconds of one call of ``op`` on fp32 tensors of these shapes and strides, at ``threads``."""
-    import torch
-
-    torch.set_num_threads(threads)
-    func = {"aten.mm.default": torch.mm, "aten.addmm.default": torch.addmm, "aten.bmm.default": torch.bmm,
-            "aten.baddbmm.default": torch.baddbmm}[op]
-    args = []
-    for shape, stride in zip(shapes, strides):  # stride 0: an expanded operand, as the stacked critics' input
-        storage = torch.rand(1 + sum((n - 1) * st for n, st in zip(shape, stride)))
-        args.append(torch.as_strided(storage, shape, stride))
-    for _ in range(20):
-        func(*args)
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        func(*args)
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
-
-
-def env_step_s(steps=2000):
-    """Seconds per PandaSlide-v3 step with uniform random actions, resets included (one thread: PyBullet's)."""
-    import gymnasium as gym
-    import panda_gym  # noqa: F401  registers the Panda envs
-
-    env = gym.make(ENV_ID)
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    t = time.perf_counter()
-    for _ in range(steps):
-        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-        if terminated or truncated:
-            env.reset()
-    elapsed = time.perf_counter() - t
-    env.close()
-    return elapsed / steps
-
-
-def floor(threads_list):
-    """The floor of a SAC run's steps/s at each thread count: 1 / (the fp32 matrix products of an update and of the
-    acting forward pass, at their exact shapes, + one env step). Nothing else a run does (Python, elementwise ops,
-    replay sampling, evaluations) counts, so no program can reach it."""
-    gemms, env_s = record_gemms(), env_step_s()
-    out = {}
-    for threads in threads_list:
-        gemm_s = sum(n * time_gemm(*key, threads) for key, n in gemms.items())
-        flops = sum(n * 2 * _macs(key[1]) for key, n in gemms.items())
-        out[threads] = {"steps_per_s": 1 / (gemm_s + env_s), "gemm_ms_per_step": 1e3 * gemm_s,
-                        "env_ms_per_step": 1e3 * env_s, "gflop_per_step": flops / 1e9,
-                        "gemm_gflops": flops / gemm_s / 1e9}
-    return out, len(gemms)
-
-
-def _macs(shapes):
-    """Multiply-adds of a product of (..., m, k) by (..., k, n) (the last two operands of addmm / baddbmm)."""
-    a, b = shapes[-2], shapes[-1]
-    batch = a[0] if len(a) == 3 else 1
-    return batch * a[-2] * a[-1] * b[-1]
-
-
-def machine_info():
-    """CPU model, its vector flags, the BLAS torch uses and the thread settings."""
-    import torch
-
-    cpu = {}
-    with open("/proc/cpuinfo") as f:
-        for line in f:
-            key, _, value = line.partition(":")
-            cpu.setdefault(key.strip(), value.strip())
-    flags = set(cpu.get("flags", "").split())
-    config = torch.__config__.show()
-    return {"python": platform.python_version(), "cores": len(os.sched_getaffinity(0)), "cpu": cpu.get("model name"),
-            "flags": {f: f in flags for f in ("avx2", "avx512f", "avx512_bf16", "amx_tile")},
-            "torch": torch.__version__, "blas": re.search(r"BLAS_INFO=(\w+)", config).group(1),
-            "mkldnn": torch.backends.mkldnn.is_available(), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-            "threads": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "KMP_BLOCKTIME",
-                                                        "OMP_WAIT_POLICY")}}
-
-
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="sanity run: 750 steps per run, 2 rounds")
@@ -195,10 +78,6 @@ def main(argv=None):
     steps = a.steps or (750 if a.quick else 3000)
     repeats = a.repeats or (2 if a.quick else 3)
     names = a.programs
-    per_run, gemm_kinds = floor(sorted({MODES[m][1] for m in a.modes}))
-    floors = {m: MODES[m][0] * per_run[MODES[m][1]]["steps_per_s"] for m in a.modes}  # the machine's, in each mode
-    print(f"floor ({gemm_kinds} kinds of matrix product): "
-          + ", ".join(f"{m} {v:.1f} steps/s" for m, v in floors.items()), flush=True)
     sps, ms = {m: {n: [] for n in names} for m in a.modes}, {}
     for mode in a.modes:
         for r in range(repeats):
@@ -214,24 +93,21 @@ def main(argv=None):
     result = {
         "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
         "command": " ".join(["python", "benchmarks/throughput.py", *(argv if argv is not None else sys.argv[1:])]),
-        "machine": machine_info(),
+        "machine": {"python": platform.python_version(), "cores": len(os.sched_getaffinity(0))},
         "config": {"env_id": ENV_ID, "flags": "--hier --ise self-paced", "steps": steps, "rounds": repeats,
                    "modes": {m: dict(zip(("runs_at_once", "threads_each"), MODES[m])) for m in a.modes}},
         "steps_per_s": {m: {n: {"median": median[m][n], "runs": v} for n, v in sps[m].items()} for m in a.modes},
         "update_ms_cprofile": ms,
-        "floor": {"steps_per_s": floors, "per_run_by_threads": per_run},
-        "share_of_floor": {m: {n: median[m][n] / floors[m] for n in names} for m in a.modes},
         "vs_sb3": {m: {n: median[m][n] / median[m]["sb3"] for n in names} for m in a.modes} if "sb3" in names else {},
     }
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump(result, f, indent=2, allow_nan=False)
-    print("\n| program | " + " | ".join(f"{m}: steps/s (x SB3, share of the floor)" for m in a.modes)
-          + " | update, ms (cProfile) |")
+    print("\n| program | " + " | ".join(f"{m}: steps/s (x SB3)" for m in a.modes) + " | update, ms (cProfile) |")
     print("|---|" + "---|" * (len(a.modes) + 1))
     for n in names:
-        cells = [f"{median[m][n]:.1f} (" + (f"{result['vs_sb3'][m][n]:.2f}x, " if result["vs_sb3"] else "")
-                 + f"{result['share_of_floor'][m][n]:.0%})" for m in a.modes]
+        cells = [f"{median[m][n]:.1f}" + (f" ({result['vs_sb3'][m][n]:.2f}x)" if result["vs_sb3"] else "")
+                 for m in a.modes]
         print(f"| {' '.join([PROGRAMS[n][0], *PROGRAMS[n][1]])} | " + " | ".join(cells) + f" | {ms[n]:.2f} |")
     print(f"wrote {a.out}")
 

@@ -658,6 +658,8 @@ def side_rows(runs, names, reps, seed):
         g = runs[runs.source == name]
         est = intervals({k: g[[k]].to_numpy() for k in SIDE_SCORES}, metrics.aggregate_iqm, reps, seed)
         rows[name] = {"n_runs": len(g), **{k + s: e[i, 0] for k, e in est.items() for i, s in enumerate(CI)}}
+        short = g.run.map(lambda r: os.path.basename(r).rsplit("_", 1)[-1])  # r1, s1: the run's own number
+        rows[name]["per_run"] = sorted(zip(short, g[list(SIDE_SCORES)].to_dict("records")), key=lambda x: x[0])
     ref = rows.get(names[0])
     for name, row in rows.items():
         row["agrees"] = None if ref is None or name == names[0] else all(_overlap(row, ref, k) for k in SIDE_SCORES)
@@ -703,7 +705,8 @@ def plot_side_by_side(side, out, reps, seed):
         _save(fig, os.path.join(out, e["scalars_image"]))
 
 
-def render_side_by_side(side, image_prefix=""):
+def render_side_by_side(side, image_prefix="", per_run=False):
+    """The rows, the notes, the tests and the figures; per_run: a line of every run's scores per source too."""
     ref, rows = side["sources"][0], []
     verdict = {True: "agrees", False: "differs", None: "-"}
     for e in side["entries"]:
@@ -731,6 +734,10 @@ def render_side_by_side(side, image_prefix=""):
             tests.append(cols)
     if tests:
         lines += ["", *md_table(pd.DataFrame(tests))]
+    for e in [e for e in side["entries"] if per_run and not e["every_run"]]:
+        lines += ["", f"Per run, {' / '.join(SIDE_SCORES.values())}, {e['env_id']} {e['config']} at {e['budget']:,}:"]
+        lines += [f"- {name}: " + ", ".join(f"{run} " + " / ".join(F3(s[k]) for k in SIDE_SCORES)
+                                           for run, s in r["per_run"]) for name, r in e["rows"].items()]
     for e in side["entries"]:
         if e.get("image"):
             lines += ["", f"![{e['env_id']} {e['config']} side by side]({image_prefix}{e['image']})"]
@@ -798,9 +805,11 @@ def main(argv=None):
                 plot_side_by_side(side, a.out, a.reps, a.seed)
             entries = [{k: v for k, v in e.items() if k != "evals"} for e in side["entries"]]
             write_json(os.path.join(a.out, "side_by_side.json"), {**side, "entries": entries})
-            pathlib.Path(a.out, "side_by_side.md").write_text(render_side_by_side(side), encoding="utf-8")
+            md = render_side_by_side(side, per_run=bool(a.side_block))  # a study's block lists its runs
+            pathlib.Path(a.out, "side_by_side.md").write_text(md, encoding="utf-8")
             for path in targets.get(side_block, []):
-                update_readme(path, render_side_by_side(side, image_prefix(path, a.out)), *side_markers)
+                update_readme(path, render_side_by_side(side, image_prefix(path, a.out), bool(a.side_block)),
+                              *side_markers)
     except ReportError as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2

@@ -820,7 +820,11 @@ def test_side_by_side_tests_each_pair_one_sided_on_best_and_auc(tmp_path):
         assert up[f"mwu_{k}"] == pytest.approx(1 / 70) and down[f"mwu_{k}"] == pytest.approx(1.0)
     md = report.render_side_by_side(side)
     assert "| PandaPush-v3 | Baseline [HER] | 2,000 | high > low | 4 / 4 | 1.000 [1.000, 1.000] | 0.014 |" in md
-    assert "one-sided Mann-Whitney p, AUC" in md
+    assert "one-sided Mann-Whitney p, AUC" in md and "Per run" not in md
+    head = "Per run, best success / mean success over the evaluations (AUC), PandaPush-v3 Baseline [HER] at 2,000:"
+    runs = report.render_side_by_side(side, per_run=True).split(head)[1].strip().splitlines()
+    assert runs == ["- high: r0 0.600 / 0.550, r1 0.700 / 0.650, r2 0.800 / 0.750, r3 0.900 / 0.850",
+                    "- low: r0 0.000 / 0.000, r1 0.100 / 0.075, r2 0.200 / 0.150, r3 0.300 / 0.225"]
 
 
 @pytest.mark.slow

@@ -705,8 +705,7 @@ def plot_side_by_side(side, out, reps, seed):
         _save(fig, os.path.join(out, e["scalars_image"]))
 
 
-def render_side_by_side(side, image_prefix="", per_run=False):
-    """The rows, the notes, the tests and the figures; per_run: a line of every run's scores per source too."""
+def render_side_by_side(side, image_prefix="", per_run=False):  # per_run: a line of each source's runs too
     ref, rows = side["sources"][0], []
     verdict = {True: "agrees", False: "differs", None: "-"}
     for e in side["entries"]:
@@ -805,11 +804,10 @@ def main(argv=None):
                 plot_side_by_side(side, a.out, a.reps, a.seed)
             entries = [{k: v for k, v in e.items() if k != "evals"} for e in side["entries"]]
             write_json(os.path.join(a.out, "side_by_side.json"), {**side, "entries": entries})
-            md = render_side_by_side(side, per_run=bool(a.side_block))  # a study's block lists its runs
-            pathlib.Path(a.out, "side_by_side.md").write_text(md, encoding="utf-8")
+            per_run = bool(a.side_block)  # a study's block lists its runs
+            pathlib.Path(a.out, "side_by_side.md").write_text(render_side_by_side(side, "", per_run), encoding="utf-8")
             for path in targets.get(side_block, []):
-                update_readme(path, render_side_by_side(side, image_prefix(path, a.out), bool(a.side_block)),
-                              *side_markers)
+                update_readme(path, render_side_by_side(side, image_prefix(path, a.out), per_run), *side_markers)
     except ReportError as exc:
         print(f"report.py: error: {exc}", file=sys.stderr)
         return 2

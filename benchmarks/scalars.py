@@ -2,7 +2,7 @@
 mean Q, mean log pi and the training success rate, read from the run's TensorBoard events into scalars.csv.
 
     python benchmarks/scalars.py RUN_DIR                        # a run of our scripts: writes RUN_DIR/scalars.csv
-    python benchmarks/scalars.py --authors LOG_DIR RUN_DIR      # a run of the authors' code (LOG_DIR: logs/<name>/0)
+    python benchmarks/scalars.py RUN_DIR --authors LOG_DIR...   # a run of the authors' code (LOG_DIR: logs/<name>/0)
 
 The rows are the steps of RUN_DIR/eval.csv. Ours log every --log-freq steps, after the evaluation of that step; the
 authors' code logs at each evaluation, at its t = global_step - 1. The training success rate is the mean over the
@@ -59,11 +59,11 @@ def ours(run_dir):
     return rows
 
 
-def authors(log_dir, run_dir):
-    """scalars.csv's rows for a run of the authors' code: its TensorBoard runs under log_dir/runs, the steps of
-    run_dir/eval.csv (global_step = their t + 1)."""
+def authors(log_dirs, run_dir):
+    """scalars.csv's rows for a run of the authors' code: its TensorBoard runs under each of log_dirs/runs (a resumed
+    run logs each start to a new logs/<name>/<i>), the steps of run_dir/eval.csv (global_step = their t + 1)."""
     steps = pd.read_csv(os.path.join(run_dir, "eval.csv")).global_step.to_numpy()
-    files = glob.glob(os.path.join(log_dir, "runs", "**", "events.out.tfevents.*"), recursive=True)
+    files = [f for d in log_dirs for f in glob.glob(os.path.join(d, "runs", "**", "events.*"), recursive=True)]
     return table(steps, events(files), AUTHORS, offset=1)
 
 
@@ -74,7 +74,7 @@ def write(rows, run_dir):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("run_dir", metavar="RUN_DIR", help="the run folder: its eval.csv gives the steps")
-    p.add_argument("--authors", metavar="LOG_DIR", help="read a run of the authors' code from its logs/<name>/0")
+    p.add_argument("--authors", nargs="+", metavar="LOG_DIR", help="a run of the authors' code: its logs/<name>/<i>s")
     a = p.parse_args(argv)
     if not os.path.isfile(os.path.join(a.run_dir, "eval.csv")):
         p.error(f"no eval.csv in {a.run_dir}")

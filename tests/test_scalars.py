@@ -34,16 +34,18 @@ def test_ours_reads_each_evaluation_step_and_a_window_of_ten_training_episodes(t
 
 def test_authors_read_at_their_t_one_step_before(tmp_path):
     (tmp_path / "eval.csv").write_text(EVAL)
-    w = SummaryWriter(str(tmp_path / "logs" / "runs" / "a"))
-    for t in (999, 1999):
+    starts = [str(tmp_path / "logs" / str(i)) for i in (0, 1)]  # a resumed run logs each start to its own folder
+    for start, t in zip(starts, (999, 1999)):
+        w = SummaryWriter(os.path.join(start, "runs", "a"))
         w.add_scalar("hier/buffer_size", t, t)
         w.add_scalar("rollout/success_rate", (t + 1) / 2000, t)
-    w.add_scalar("hier/buffer_size", -1, 1000)  # not an evaluation's t
-    w.close()
-    rows = scalars.authors(str(tmp_path / "logs"), str(tmp_path))
+        w.add_scalar("hier/buffer_size", -1, 1000)  # not an evaluation's t
+        w.close()
+    rows = scalars.authors(starts, str(tmp_path))
     assert rows.hier_buffer_size.tolist() == [999, 1999]
     assert rows.train_success_rate.tolist() == [0.5, 1.0] and rows.log_pi_mean.isna().all()
-    scalars.main([str(tmp_path), "--authors", str(tmp_path / "logs")])
+    assert scalars.authors(starts[:1], str(tmp_path)).hier_buffer_size.isna().tolist() == [False, True]
+    scalars.main([str(tmp_path), "--authors", *starts])
     assert pd.read_csv(tmp_path / "scalars.csv").hier_buffer_size.tolist() == [999, 1999]
 
 

@@ -733,7 +733,7 @@ def render_side_by_side(side, image_prefix="", per_run=False):  # per_run: a lin
             tests.append(cols)
     if tests:
         lines += ["", *md_table(pd.DataFrame(tests))]
-    for e in [e for e in side["entries"] if per_run and not e["every_run"]]:
+    for e in [e for e in side["entries"] if per_run]:  # each budget of the study
         lines += ["", f"Per run, {' / '.join(SIDE_SCORES.values())}, {e['env_id']} {e['config']} at {e['budget']:,}:"]
         lines += [f"- {name}: " + ", ".join(f"{run} " + " / ".join(F3(s[k]) for k in SIDE_SCORES)
                                            for run, s in r["per_run"]) for name, r in e["rows"].items()]

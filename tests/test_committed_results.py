@@ -2,6 +2,7 @@
 committed runs, and those runs exist."""
 
 import glob
+import itertools
 import json
 import os
 import re
@@ -102,16 +103,25 @@ def test_readme_results_block_is_the_report_of_committed_runs(tmp_path):
     assert strict == json.load(open(out / "summary.json")), f"{committed} is stale: {rerun}"
 
 
-# the PandaSlide-v3 HiER [HER] experiment to 1e5 steps (docs/fidelity.md, its last section): three arms of runs
+# the PandaSlide-v3 HiER [HER] experiment (docs/fidelity.md, its last sections): three arms of runs to 1e5 steps
+# (STUDY), then runs of ours and of the authors' code to 5e5 (LONG holds ours s4; the rest are the Table 3 grid's
+# and benchmarks/results/authors')
 STUDY = os.path.join("benchmarks", "results", "fidelity-slide-hier")
+LONG = os.path.join("benchmarks", "results", "fidelity-slide-hier-5e5")
 ARMS = {"authors": "authors' code", "ours": "ours", "ours-as-authors": "ours as authors"}
 
 
-def study_command():
-    """The report.py command docs/fidelity.md gives for the study, as an argument list."""
+def study_command(study=STUDY):
+    """The report.py command docs/fidelity.md gives for ``study`` (its first argument: a folder under it)."""
     text = open(os.path.join(ROOT, "docs", "fidelity.md")).read()
-    command = text[text.index("python benchmarks/report.py benchmarks/results/fidelity-slide-hier") :].split("```")[0]
+    command = text[text.index(f"python benchmarks/report.py {study}/") :].split("```")[0]
     return shlex.split(command.replace("\\\n", " "))[1:]
+
+
+def side_sources(argv):
+    """The NAME=DIR arguments of report.py's --side-by-side in ``argv``, as (NAME, DIR)."""
+    after = argv[argv.index("--side-by-side") + 1 :]
+    return [tuple(a.split("=", 1)) for a in itertools.takewhile(lambda a: not a.startswith("--"), after)]
 
 
 def test_study_runs_name_their_code_seed_and_patch():
@@ -134,22 +144,43 @@ def test_study_runs_name_their_code_seed_and_patch():
 
 
 def test_study_command_reads_the_three_arms():
-    argv = study_command()
-    sources = [argv[i + 1] for i, a in enumerate(argv) if a == "--side-by-side"]
-    assert sources and [f"{name}={STUDY}/{arm}" for arm, name in ARMS.items()] == argv[argv.index(sources[0]):][:3]
+    assert [(name, f"{STUDY}/{arm}") for arm, name in ARMS.items()] == side_sources(study_command())[:3]
+
+
+def test_long_study_reads_four_runs_of_each_code_to_5e5():
+    sources = side_sources(study_command(LONG))
+    runs = {name: [] for name, _ in sources}
+    for name, folder in sources:
+        runs[name] += [os.path.dirname(p) for p in glob.glob(os.path.join(ROOT, folder, "**", "config.json"),
+                                                             recursive=True)]
+    assert list(runs) == ["authors' code", "ours"] and all(len(r) >= 4 for r in runs.values()), runs
+    for name, d in [(name, d) for name, dirs in runs.items() for d in dirs]:
+        config = json.load(open(os.path.join(d, "config.json")))
+        assert (config["config"], config["env_id"]) == ("HiER [HER]", "PandaSlide-v3"), d
+        steps = [int(line.split(",")[0]) for line in open(os.path.join(d, "eval.csv")).read().split()[1:]]
+        assert steps == list(range(10_000, 500_001, 10_000))[: len(steps)] and steps, d  # the schedules of 5e5
+        if name == "authors' code":  # unpatched but for resume.patch, which leaves the learning code alone
+            assert config["code"].endswith("493a387 with benchmarks/results/authors/resume.patch"), d
+            assert os.path.isfile(os.path.join(d, "config.yaml")), d
+            continue
+        assert json.load(open(os.path.join(d, "args.json")))["total_timesteps"] == 500_000, d
+        assert len(config["commits"][-1].split()[0]) == 40 and not config["commits"][-1].endswith(" (modified)"), d
 
 
 @pytest.mark.slow
-def test_study_block_is_the_report_of_committed_runs(tmp_path):
+@pytest.mark.parametrize("study", [STUDY, LONG])
+def test_study_block_is_the_report_of_committed_runs(tmp_path, study):
+    committed = os.path.join(ROOT, "docs", "fidelity.md")
     fidelity = tmp_path / "fidelity.md"
-    fidelity.write_text(open(os.path.join(ROOT, "docs", "fidelity.md")).read())
-    argv = study_command()
+    fidelity.write_text(open(committed).read())
+    argv = study_command(study)
     argv[argv.index("--out") + 1] = str(tmp_path / "out")
     argv[argv.index("--readme") + 1] = str(fidelity)
     subprocess.run([sys.executable, *argv, "--no-plots"], cwd=ROOT, check=True, capture_output=True, text=True)
-    block = ("<!-- fidelity-slide-hier:start -->", "<!-- fidelity-slide-hier:end -->")
-    assert results_block(fidelity, *block) == results_block(os.path.join(ROOT, "docs", "fidelity.md"), *block), (
-        "docs/fidelity.md's fidelity-slide-hier block is stale: rerun its report.py command")
-    figures = [os.path.join(ROOT, STUDY, "report", f) for f in ("side_by_side_PandaSlide-v3_HiER_HER.png",
-                                                              "side_by_side_scalars_PandaSlide-v3_HiER_HER.png")]
-    assert all(os.path.getsize(f) > 1000 for f in figures), figures
+    name = argv[argv.index("--side-block") + 1]
+    block = (f"<!-- {name}:start -->", f"<!-- {name}:end -->")
+    assert results_block(fidelity, *block) == results_block(committed, *block), (
+        f"docs/fidelity.md's {name} block is stale: rerun its report.py command")
+    text = open(committed).read()
+    figures = re.findall(r"^!\[.*\]\((\S+\.png)\)$", text[text.index(block[0]) : text.index(block[1])], re.M)
+    assert figures and all(os.path.getsize(os.path.join(ROOT, "docs", f)) > 1000 for f in figures), figures

@@ -797,6 +797,8 @@ def test_side_by_side_matched_budget_iqm_auc_and_agreement(tmp_path):
     assert "| PandaPush-v3 | Baseline [HER] | authors' code | 3 | 1,000 | 0.233 [" in md
     assert md.endswith("(evaluated up to 1,000)\n- PandaPush-v3 Baseline [HER]: the rows at 1,000 score every run, "
                        "up to that step\n")
+    per_budget = report.render_side_by_side(side, per_run=True)  # a study's block: its runs at each budget
+    assert "Baseline [HER] at 3,000:\n- authors' code: r1 " in per_budget and "Baseline [HER] at 1,000:" in per_budget
     far = tmp_path / "far"
     write_export(far, "r1", [0.0, 0.0, 0.0])
     write_export(far, "r2", [0.0, 0.05, 0.0])

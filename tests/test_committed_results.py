@@ -154,17 +154,20 @@ def test_long_study_reads_four_runs_of_each_code_to_5e5():
         runs[name] += [os.path.dirname(p) for p in glob.glob(os.path.join(ROOT, folder, "**", "config.json"),
                                                              recursive=True)]
     assert list(runs) == ["authors' code", "ours"] and all(len(r) >= 4 for r in runs.values()), runs
+    finished = {name: 0 for name in runs}
     for name, d in [(name, d) for name, dirs in runs.items() for d in dirs]:
         config = json.load(open(os.path.join(d, "config.json")))
         assert (config["config"], config["env_id"]) == ("HiER [HER]", "PandaSlide-v3"), d
         steps = [int(line.split(",")[0]) for line in open(os.path.join(d, "eval.csv")).read().split()[1:]]
         assert steps == list(range(10_000, 500_001, 10_000))[: len(steps)] and steps, d  # the schedules of 5e5
+        finished[name] += steps[-1] == 500_000
         if name == "authors' code":  # unpatched but for resume.patch, which leaves the learning code alone
             assert config["code"].endswith("493a387 with benchmarks/results/authors/resume.patch"), d
             assert os.path.isfile(os.path.join(d, "config.yaml")), d
             continue
         assert json.load(open(os.path.join(d, "args.json")))["total_timesteps"] == 500_000, d
         assert len(config["commits"][-1].split()[0]) == 40 and not config["commits"][-1].endswith(" (modified)"), d
+    assert finished == {"authors' code": 3, "ours": 4}, finished  # the verdict's 3 against 4 at 5e5
 
 
 @pytest.mark.slow

@@ -1,69 +1,166 @@
-"""Speed of sac_hier.py, td3_hier.py and ddpg_hier.py against Stable-Baselines3 SAC + HerReplayBuffer.
+"""Speed of sac_hier.py, td3_hier.py and ddpg_hier.py against Stable-Baselines3 SAC + HerReplayBuffer and the
+authors' code, as steps/s and as a share of this machine's floor.
 
-    python benchmarks/throughput.py --quick    # ~12 min; python benchmarks/throughput.py: ~40 min (--out: the JSON)
+    python benchmarks/throughput.py --quick    # ~15 min; python benchmarks/throughput.py: ~45 min (--out: the JSON)
 
-What it runs, the two modes (all-cores, two-runs) and how steps/s and ms per update are measured: docs/speed.md.
+What it runs, the two modes (all-cores, two-runs), how steps/s are measured and what the floor is: docs/speed.md.
 """
 
 import argparse
 import datetime
 import json
 import os
+import pathlib
 import platform
-import pstats
 import re
+import runpy
 import statistics
 import subprocess
 import sys
 import tempfile
+import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-ENV_ID, LEARNING_STARTS, LOG_FREQ, SB3_GRADIENT_STEPS = "PandaSlide-v3", 1000, 250, 50
+ENV_ID, LEARNING_STARTS, LOG_FREQ = "PandaSlide-v3", 1000, 250
 PROGRAMS = {"sac": ("sac_hier.py", []), "sac-bf16": ("sac_hier.py", ["--bf16"]), "td3": ("td3_hier.py", []),
-            "ddpg": ("ddpg_hier.py", []), "sb3": ("benchmarks/sb3_sac_her.py", [])}  # name: (program, extra flags)
-UPDATE_FUNCTION = {"sb3": ("train", os.path.join("stable_baselines3", "sac", "sac.py"))}  # else ("update", script)
+            "ddpg": ("ddpg_hier.py", []), "sb3": ("benchmarks/sb3_sac_her.py", []),
+            "authors": ("main.py", [])}  # name: (program, extra flags); the authors' code runs with --authors-config
 MODES = {"all-cores": (1, len(os.sched_getaffinity(0))), "two-runs": (2, 1)}  # mode: (runs at once, threads each)
+SAC_FP32 = ("sac", "sb3", "authors")  # the programs the floor bounds: the same fp32 SAC update
+GEMMS = {"aten.mm.default", "aten.addmm.default", "aten.bmm.default", "aten.baddbmm.default"}
+AUTHORS_RANDOM_STEPS = 1001  # their start_steps: t = 0..1000 act at random
+TQDM = re.compile(r"\| (\d+)/\d+ \[(?:(\d+):)?(\d+):(\d+)<")  # their progress bar: "| t/T [h:mm:ss<" or "[mm:ss<"
 
 
-def command(name, steps, threads, runs_dir):
+def command(name, steps, threads, runs_dir, authors=None):
     """The command line of one run of ``name`` with ``steps`` env steps after the random ones."""
+    if name == "authors":
+        return [authors[0], "main.py", "--config", os.path.basename(authors[1]), "--hwid", "0"]
     total = LEARNING_STARTS + steps
     flags = ["--env-id", ENV_ID, "--total-timesteps", str(total), "--log-freq", str(LOG_FREQ), "--threads",
              str(threads)]
     if name != "sb3":  # one evaluation episode, at the end, after the measured windows
         flags += ["--hier", "--ise", "self-paced", "--learning-starts", str(LEARNING_STARTS), "--eval-freq",
                   str(total), "--eval-episodes", "1", "--checkpoint-freq", "0", "--runs-dir", runs_dir]
-    return [os.path.join(ROOT, PROGRAMS[name][0]), *flags, *PROGRAMS[name][1]]
+    return [sys.executable, os.path.join(ROOT, PROGRAMS[name][0]), *flags, *PROGRAMS[name][1]]
 
 
-def run(name, steps, mode, profile=None):
-    """Steps/s of ``name`` once learning has started, summed over the runs of ``mode`` (one run if ``profile``)."""
-    copies, threads = (1, MODES[mode][1]) if profile else MODES[mode]
+def windows(name, out, steps):
+    """Steps/s of each progress window of a run's output once learning has started (and the first window after)."""
+    if name != "authors":  # ours and sb3_sac_her.py print global_step=N ... SPS=S every LOG_FREQ steps
+        return [int(v) for s, v in re.findall(r"global_step=(\d+) .*?SPS=(\d+)", out)
+                if int(s) > LEARNING_STARTS + LOG_FREQ]
+    marks = [(int(n), 3600 * int(h or 0) + 60 * int(m) + int(s)) for n, h, m, s in TQDM.findall(out)]
+    marks = [(n, s) for n, s in marks if n >= AUTHORS_RANDOM_STEPS + LOG_FREQ]  # tqdm's elapsed: whole seconds
+    if len(marks) < 2 or marks[-1][0] < AUTHORS_RANDOM_STEPS + steps - 100 or marks[-1][1] == marks[0][1]:
+        return []  # not to the end: their bar prints about every 50 steps
+    return [(marks[-1][0] - marks[0][0]) / (marks[-1][1] - marks[0][1])]
+
+
+def run(name, steps, mode, authors=None):
+    """Steps/s of ``name`` once learning has started, summed over the runs of ``mode``."""
+    copies, threads = MODES[mode]
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads), PYTHONUNBUFFERED="1")
-    profiler = ["-m", "cProfile", "-o", profile] if profile else []
+    if name == "authors":  # stop.patch's HIER_STOP_AT ends their run there
+        env["HIER_STOP_AT"] = str(AUTHORS_RANDOM_STEPS + steps)
     with tempfile.TemporaryDirectory() as tmp:
-        cmds = [[sys.executable, *profiler, *command(name, steps, threads, os.path.join(tmp, str(i)))]
-                for i in range(copies)]
-        procs = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp, env=env)
+        cwd = os.path.dirname(os.path.abspath(authors[1])) if name == "authors" else tmp
+        cmds = [command(name, steps, threads, os.path.join(tmp, str(i)), authors) for i in range(copies)]
+        procs = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=cwd, env=env)
                  for c in cmds]
         outs = [p.communicate(timeout=600 + steps)[0] for p in procs]
     total = 0.0
     for cmd, proc, out in zip(cmds, procs, outs):
-        progress = re.findall(r"global_step=(\d+) .*?SPS=(\d+)", out)  # ours: charts/SPS=
-        windows = [int(v) for s, v in progress if int(s) > LEARNING_STARTS + LOG_FREQ]  # learning in all the window
-        if proc.returncode != 0 or not windows or min(windows) <= 0:
+        sps = windows(name, out.replace("\r", "\n"), steps)
+        failed = proc.returncode != 0 and name != "authors"  # theirs fails in logger.tb_close when stopped this early
+        if failed or not sps or min(sps) <= 0:
             sys.exit(f"{name} failed (exit {proc.returncode}): {' '.join(cmd)}\n{out[-3000:]}")
-        total += len(windows) / sum(1 / v for v in windows)  # steps/s over the windows together
+        total += len(sps) / sum(1 / v for v in sps)  # steps/s over the windows together
     return total
 
 
-def update_ms(name, profile):
-    """Cumulative ms per call of the program's update function in a cProfile output."""
-    func, file = UPDATE_FUNCTION.get(name, ("update", PROGRAMS[name][0]))
-    for (path, _, fname), (calls, _, _, cumtime, _) in pstats.Stats(profile).stats.items():
-        if fname == func and path.endswith(file):
-            return 1e3 * cumtime / calls / (SB3_GRADIENT_STEPS if name == "sb3" else 1)
-    sys.exit(f"{name}: no function {func} of {file} in {profile}")
+def op_s_per_step(threads, steps=400):
+    """Seconds per env step in sac_hier.py's fp32 matrix products (its update, 50 updates every 50 steps, and its
+    acting forward pass) and in its other torch ops, each op timed as a short in-process run dispatches it."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    spent = {"gemm": 0.0, "other": 0.0}
+
+    class TimeOps(TorchDispatchMode):
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            start = time.perf_counter()
+            out = func(*args, **(kwargs or {}))
+            spent["gemm" if str(func) in GEMMS else "other"] += time.perf_counter() - start
+            return out
+
+    with tempfile.TemporaryDirectory() as tmp:
+        argv = [PROGRAMS["sac"][0], "--env-id", ENV_ID, "--hier", "--ise", "self-paced", "--total-timesteps",
+                str(steps), "--random-steps", "0", "--learning-starts", "0", "--eval-freq", str(10 * steps),
+                "--checkpoint-freq", "0", "--runs-dir", tmp, "--log-freq", str(steps), "--threads", str(threads),
+                "--no-progress-bar"]  # acts and updates from the first step (and one evaluation at the end)
+        old = sys.argv, sys.path
+        sys.argv, sys.path = argv, [ROOT, *sys.path]  # the script as `python sac_hier.py ...` runs it
+        try:
+            with TimeOps():
+                runpy.run_path(os.path.join(ROOT, argv[0]), run_name="__main__")
+        finally:
+            sys.argv, sys.path = old
+    return {k: v / steps for k, v in spent.items()}
+
+
+def env_s_per_step(steps=2000):
+    """Seconds per PandaSlide-v3 step with uniform random actions, resets included (PyBullet: one thread)."""
+    import gymnasium as gym
+    import panda_gym  # noqa: F401  registers the Panda envs
+
+    env = gym.make(ENV_ID)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    elapsed = time.perf_counter() - start
+    env.close()
+    return elapsed / steps
+
+
+def floor(modes):
+    """Each mode's floor: the steps/s of its runs together if a step took only the matrix products of a SAC update
+    and of acting, at their exact shapes and thread count, plus one env step. Nothing else a run does counts (Python,
+    elementwise ops, Adam, replay, HER), so no program reaches it. The other torch ops' time is recorded beside it,
+    an upper bound: timing each op from Python adds a call to each."""
+    env_s = env_s_per_step()
+    out = {}
+    for mode in modes:
+        copies, threads = MODES[mode]
+        ops = op_s_per_step(threads)
+        out[mode] = {"steps_per_s": copies / (ops["gemm"] + env_s), "gemm_ms_per_step": 1e3 * ops["gemm"],
+                     "env_ms_per_step": 1e3 * env_s, "other_torch_ops_ms_per_step": 1e3 * ops["other"]}
+    return out
+
+
+def machine():
+    """The CPU model and its vector flags, the BLAS torch uses and the thread settings."""
+    import torch
+
+    first_cpu = pathlib.Path("/proc/cpuinfo").read_text().split("\n\n")[0]
+    cpu = dict(re.findall(r"^(.+?)\s*: (.*)$", first_cpu, re.M))
+    flags = cpu.get("flags", "").split()
+    blas = re.search(r"BLAS_INFO=(\w+)", torch.__config__.show())
+    return {
+        "python": platform.python_version(),
+        "cores": len(os.sched_getaffinity(0)),
+        "cpu": cpu.get("model name"),
+        "mhz": cpu.get("cpu MHz"),
+        "flags": {f: f in flags for f in ("avx2", "avx512f", "avx512_bf16", "amx_tile")},
+        "torch": torch.__version__,
+        "blas": blas.group(1) if blas else None,
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "env": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "KMP_BLOCKTIME",
+                                               "OMP_WAIT_POLICY")},
+    }
 
 
 def main(argv=None):
@@ -72,43 +169,56 @@ def main(argv=None):
     p.add_argument("--steps", type=int, help="env steps after the random ones per run (default 3000, quick 750)")
     p.add_argument("--repeats", type=int, help="rounds of plain runs per mode (default 3, quick 2)")
     p.add_argument("--modes", nargs="+", choices=list(MODES), default=list(MODES), help="default: both")
-    p.add_argument("--programs", nargs="+", choices=list(PROGRAMS), default=list(PROGRAMS), help="default: all")
+    p.add_argument("--programs", nargs="+", choices=list(PROGRAMS), help="default: all (authors with --authors-config)")
+    p.add_argument("--authors-config", help="a PandaSlide-v3 HiER+ [HER] config.yaml in the authors' code folder")
+    p.add_argument("--authors-python", default=sys.executable, help="the python of the authors' code's venv")
     p.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "throughput.json"))
-    a = p.parse_args(argv)
+    given = argv if argv is not None else sys.argv[1:]
+    a = p.parse_args(given)
+    names = a.programs or [n for n in PROGRAMS if n != "authors" or a.authors_config]
+    if "authors" in names and not (a.authors_config and os.path.isfile(a.authors_config)):
+        p.error(f"--programs authors needs --authors-config, an existing file (got {a.authors_config!r})")
+    authors = (a.authors_python, a.authors_config)
     steps = a.steps or (750 if a.quick else 3000)
     repeats = a.repeats or (2 if a.quick else 3)
-    names = a.programs
-    sps, ms = {m: {n: [] for n in names} for m in a.modes}, {}
+    sps = {m: {n: [] for n in names} for m in a.modes}
     for mode in a.modes:
         for r in range(repeats):
             for name in names:
-                sps[mode][name].append(run(name, steps, mode))
+                sps[mode][name].append(run(name, steps, mode, authors))
                 print(f"{mode} round {r + 1}/{repeats} {name}: {sps[mode][name][-1]:.1f} steps/s", flush=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        for name in names:
-            run(name, steps, "all-cores", profile=os.path.join(tmp, f"{name}.prof"))
-            ms[name] = update_ms(name, os.path.join(tmp, f"{name}.prof"))
-            print(f"cProfile {name}: {ms[name]:.2f} ms per update", flush=True)
+    bound = floor(a.modes)
     median = {m: {n: statistics.median(v) for n, v in by_name.items()} for m, by_name in sps.items()}
+    share = {m: {n: median[m][n] / bound[m]["steps_per_s"] if n in SAC_FP32 else None for n in names}
+             for m in a.modes}  # TD3, DDPG and bf16 do other products: no share
+    shown = {a.authors_config: f"<authors' code>/{os.path.basename(a.authors_config or '')}",
+             a.authors_python: "<venv>/bin/python"}  # no path of this machine in the JSON
     result = {
         "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-        "command": " ".join(["python", "benchmarks/throughput.py", *(argv if argv is not None else sys.argv[1:])]),
-        "machine": {"python": platform.python_version(), "cores": len(os.sched_getaffinity(0))},
+        "command": " ".join(["python", "benchmarks/throughput.py", *map(shown.get, given, given)]),
+        "machine": machine(),
         "config": {"env_id": ENV_ID, "flags": "--hier --ise self-paced", "steps": steps, "rounds": repeats,
                    "modes": {m: dict(zip(("runs_at_once", "threads_each"), MODES[m])) for m in a.modes}},
+        "floor": bound,
         "steps_per_s": {m: {n: {"median": median[m][n], "runs": v} for n, v in sps[m].items()} for m in a.modes},
-        "update_ms_cprofile": ms,
+        "share_of_floor": share,
         "vs_sb3": {m: {n: median[m][n] / median[m]["sb3"] for n in names} for m in a.modes} if "sb3" in names else {},
     }
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump(result, f, indent=2, allow_nan=False)
-    print("\n| program | " + " | ".join(f"{m}: steps/s (x SB3)" for m in a.modes) + " | update, ms (cProfile) |")
-    print("|---|" + "---|" * (len(a.modes) + 1))
+    print("\n| program | " + " | ".join(f"{m}: steps/s (share of floor, x SB3)" for m in a.modes) + " |")
+    print("|---|" + "---|" * len(a.modes))
     for n in names:
-        cells = [f"{median[m][n]:.1f}" + (f" ({result['vs_sb3'][m][n]:.2f}x)" if result["vs_sb3"] else "")
-                 for m in a.modes]
-        print(f"| {' '.join([PROGRAMS[n][0], *PROGRAMS[n][1]])} | " + " | ".join(cells) + f" | {ms[n]:.2f} |")
+        cells = []
+        for m in a.modes:
+            share_text = "-" if share[m][n] is None else f"{share[m][n]:.0%}"
+            sb3_text = f", {result['vs_sb3'][m][n]:.2f}x" if "sb3" in names else ""
+            cells.append(f"{median[m][n]:.1f} ({share_text}{sb3_text})")
+        print(f"| {' '.join([PROGRAMS[n][0], *PROGRAMS[n][1]])} | " + " | ".join(cells) + " |")
+    cells = [f"{b['steps_per_s']:.1f} (GEMMs {b['gemm_ms_per_step']:.1f} ms + env {b['env_ms_per_step']:.2f} ms; "
+             f"other ops {b['other_torch_ops_ms_per_step']:.1f} ms)" for b in bound.values()]
+    print("| floor | " + " | ".join(cells) + " |")
     print(f"wrote {a.out}")
 
 

@@ -1,7 +1,7 @@
 """Speed of sac_hier.py, td3_hier.py and ddpg_hier.py against Stable-Baselines3 SAC + HerReplayBuffer and the
 authors' code, as steps/s and as a share of this machine's floor.
 
-    python benchmarks/throughput.py --quick    # ~15 min; python benchmarks/throughput.py: ~45 min (--out: the JSON)
+    python benchmarks/throughput.py --quick    # ~15 min; python benchmarks/throughput.py: ~60 min (--out: the JSON)
 
 What it runs, the two modes (all-cores, two-runs), how steps/s are measured and what the floor is: docs/speed.md.
 """
@@ -46,7 +46,7 @@ def command(name, steps, threads, runs_dir, authors=None):
 
 
 def windows(name, out, steps):
-    """Steps/s of each progress window of a run's output once learning has started (and the first window after)."""
+    """Steps/s of each progress window of a run's output once learning has started, its first window left out."""
     if name != "authors":  # ours and sb3_sac_her.py print global_step=N ... SPS=S every LOG_FREQ steps
         return [int(v) for s, v in re.findall(r"global_step=(\d+) .*?SPS=(\d+)", out)
                 if int(s) > LEARNING_STARTS + LOG_FREQ]

@@ -19,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from unittest import mock
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ENV_ID, LEARNING_STARTS, LOG_FREQ = "PandaSlide-v3", 1000, 250
@@ -98,13 +99,9 @@ def op_s_per_step(threads, steps=400):
                 str(steps), "--random-steps", "0", "--learning-starts", "0", "--eval-freq", str(10 * steps),
                 "--checkpoint-freq", "0", "--runs-dir", tmp, "--log-freq", str(steps), "--threads", str(threads),
                 "--no-progress-bar"]  # acts and updates from the first step (and one evaluation at the end)
-        old = sys.argv, sys.path
-        sys.argv, sys.path = argv, [ROOT, *sys.path]  # the script as `python sac_hier.py ...` runs it
-        try:
-            with TimeOps():
-                runpy.run_path(os.path.join(ROOT, argv[0]), run_name="__main__")
-        finally:
-            sys.argv, sys.path = old
+        as_run = mock.patch.multiple(sys, argv=argv, path=[ROOT, *sys.path])  # as `python sac_hier.py ...` runs it
+        with as_run, TimeOps():
+            runpy.run_path(os.path.join(ROOT, argv[0]), run_name="__main__")
     return {k: v / steps for k, v in spent.items()}
 
 

@@ -53,6 +53,8 @@ def test_machine_names_the_cpu_its_vector_flags_and_blas():
 
 @pytest.mark.slow
 def test_floor_times_the_matrix_products_of_a_real_update():
+    argv, path = list(sys.argv), list(sys.path)
     ops = throughput.op_s_per_step(1, steps=100)  # two update phases of 50 updates, 100 acting passes
+    assert (sys.argv, sys.path) == (argv, path)  # the in-process run leaves the interpreter as it was
     assert 0 < ops["gemm"] < 1 and 0 < ops["other"] < 1
     assert 0 < throughput.env_s_per_step(steps=50) < 0.1

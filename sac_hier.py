@@ -37,7 +37,7 @@ class Args:
     seed: int = 1  # seed of the experiment (python, numpy, torch, envs, action spaces)
     torch_deterministic: bool = True  # if toggled, `torch.backends.cudnn.deterministic=True`
     cuda: bool = False  # if toggled, train on the GPU when one is available
-    threads: int = 0  # torch CPU threads (0: the cores this process may use)
+    threads: int = 0  # torch CPU threads (0: the cores that other processes leave idle, re-read each update phase)
     bf16: bool = False  # bf16 autocast of the update's matmuls (CPU AMX, GPU); fp32 weights, losses, targets
     track: bool = False  # if toggled, this experiment will be tracked with Weights and Biases
     wandb_project_name: str = "hier"  # the wandb's project name
@@ -222,7 +222,8 @@ def main():
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
-    torch.set_num_threads(args.threads or len(os.sched_getaffinity(0)))
+    threads, cpu_reading = idle_cores()  # --threads 0: the cores other processes leave idle (same weights)
+    torch.set_num_threads(args.threads or threads)
     torch.set_flush_denormal(True)  # denormal floats slow the ReLU backward on CPU ~10x
     rng = np.random.default_rng(args.seed)  # replay sampling and HER goals
     rngs = {"replay": rng, "reset": np.random.default_rng([args.seed, 1]),
@@ -325,6 +326,9 @@ def main():
             t_sat = args.per_beta_z_sat * args.total_timesteps  # PER beta: beta0 -> 1 linearly until t_sat
             beta = args.per_beta0 + (1 - args.per_beta0) * min(1.0, global_step / t_sat)
             finite = torch.ones((), dtype=torch.bool, device=device)
+            if not args.threads:  # two runs, or a busy process, on these cores: fewer threads
+                threads, cpu_reading = idle_cores(cpu_reading)
+                torch.set_num_threads(threads)
             for _ in range(args.update_every):
                 batch, n_ser = buffers.sample_mixed(b_ser, b_hier, args.batch_size, rng, beta)  # lines 24-26
                 with torch.autocast(device.type, torch.bfloat16, enabled=args.bf16):  # --bf16: the matmuls only
@@ -406,6 +410,25 @@ def check_args(args, agent_rules):
 # the flags that --resume lets change: placement, logging, where a run ends
 MAY_CHANGE_ON_RESUME = ("resume eval_only checkpoint_freq runs_dir run_name threads cuda track wandb_project_name "
                         "wandb_entity capture_video save_model log_freq progress_bar stop_at").split()
+
+
+def idle_cores(before=None):
+    """The torch threads for --threads 0: the cores this process may use, less those that other processes kept busy
+    since the reading `before` (None: all the cores), at least 1; and the new reading. Linux's /proc/stat counts
+    the busy time of each core; elsewhere it is all the cores."""
+    cores = sorted(os.sched_getaffinity(0))
+    try:
+        with open("/proc/stat") as f:
+            ticks = {line.split()[0]: [int(x) for x in line.split()[1:9]] for line in f if line.startswith("cpu")}
+        per_core = [ticks[f"cpu{c}"] for c in cores]  # user nice system idle iowait irq softirq steal
+        busy = sum(sum(t) - t[3] - t[4] for t in per_core)  # all but idle and iowait
+    except (OSError, KeyError, ValueError):
+        return len(cores), None
+    now = (time.monotonic(), busy / os.sysconf("SC_CLK_TCK"), time.process_time())  # wall, all busy, ours (s)
+    if before is None:
+        return len(cores), now
+    others = (now[1] - before[1] - (now[2] - before[2])) / max(now[0] - before[0], 1e-3)  # cores busy, not by us
+    return max(1, len(cores) - round(others)), now
 
 
 def parse_args():
@@ -579,7 +602,7 @@ class Run:
         """TensorBoard and a progress line on stdout (above the bar), with the steps per second since the last."""
         sps = int((global_step - self.log_step) / max(time.time() - self.log_time, 1e-9))
         self.log_step, self.log_time = global_step, time.time()
-        scalars = {"charts/SPS": sps, **scalars}
+        scalars = {"charts/SPS": sps, "charts/threads": torch.get_num_threads(), **scalars}
         for k, v in scalars.items():
             self.writer.add_scalar(k, v, global_step)
         self.bar.write(f"global_step={global_step} episodes={self.stats['ep_count']} "

@@ -2,8 +2,11 @@
 authors' code, as steps/s and as a share of this machine's floor.
 
     python benchmarks/throughput.py --quick    # ~15 min; python benchmarks/throughput.py: ~60 min (--out: the JSON)
+    python benchmarks/throughput.py --sharing  # ~25 min: the thread default when runs or other processes share cores
 
-What it runs, the two modes (all-cores, two-runs), how steps/s are measured and what the floor is: docs/speed.md.
+What it runs, the two modes (all-cores, two-runs), how steps/s are measured and what the floor is; what --sharing
+runs (alone, together, staggered, busy, each with the default threads and the settings it is measured against):
+docs/speed.md.
 """
 
 import argparse
@@ -18,6 +21,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from unittest import mock
 
@@ -30,16 +34,29 @@ MODES = {"all-cores": (1, len(os.sched_getaffinity(0))), "two-runs": (2, 1)}  # 
 SAC_FP32 = ("sac", "sb3", "authors")  # the programs the floor bounds: the same fp32 SAC update
 GEMMS = {"aten.mm.default", "aten.addmm.default", "aten.bmm.default", "aten.baddbmm.default"}
 AUTHORS_RANDOM_STEPS = 1001  # their start_steps: t = 0..1000 act at random
+CORES = len(os.sched_getaffinity(0))
+SHARING = {  # --sharing: how each sac_hier.py run starts, (flags, environment); no OMP_/MKL_NUM_THREADS, as users run
+    "default": ([], {}),  # the scripts' default, --threads 0
+    "threads-1": (["--threads", "1"], {}),
+    "threads-all": (["--threads", str(CORES)], {}),  # every core, always: the default before the idle-core rule
+    "passive": (["--threads", str(CORES)], {"OMP_WAIT_POLICY": "PASSIVE"}),  # OpenMP threads sleep, never spin
+    "omp-dynamic": (["--threads", str(CORES)], {"OMP_DYNAMIC": "true"}),  # OpenMP's own adjustment to the load
+}
+SCENARIOS = {"alone": 1, "together": 2, "staggered": 2, "busy": 1}  # scenario: runs of sac_hier.py
+STAGGER_S = 60  # staggered: the second run starts this long after the first; busy: beside `while True: pass`
+TARGETS = {"alone": ("threads-all", 0.95), "together": ("threads-1", 0.90), "busy": ("threads-1", 0.80)}
 TQDM = re.compile(r"\| (\d+)/\d+ \[(?:(\d+):)?(\d+):(\d+)<")  # their progress bar: "| t/T [h:mm:ss<" or "[mm:ss<"
 
 
-def command(name, steps, threads, runs_dir, authors=None):
-    """The command line of one run of ``name`` with ``steps`` env steps after the random ones."""
+def command(name, steps, threads, runs_dir, authors=None, log_freq=LOG_FREQ):
+    """The command line of one run of ``name`` with ``steps`` env steps after the random ones (threads None: no
+    --threads flag, the program's default)."""
     if name == "authors":
         return [authors[0], "main.py", "--config", os.path.basename(authors[1]), "--hwid", "0"]
     total = LEARNING_STARTS + steps
-    flags = ["--env-id", ENV_ID, "--total-timesteps", str(total), "--log-freq", str(LOG_FREQ), "--threads",
-             str(threads)]
+    flags = ["--env-id", ENV_ID, "--total-timesteps", str(total), "--log-freq", str(log_freq)]
+    if threads is not None:
+        flags += ["--threads", str(threads)]
     if name != "sb3":  # one evaluation episode, at the end, after the measured windows
         flags += ["--hier", "--ise", "self-paced", "--learning-starts", str(LEARNING_STARTS), "--eval-freq",
                   str(total), "--eval-episodes", "1", "--checkpoint-freq", "0", "--runs-dir", runs_dir]
@@ -78,6 +95,80 @@ def run(name, steps, mode, authors=None):
             sys.exit(f"{name} failed (exit {proc.returncode}): {' '.join(cmd)}\n{out[-3000:]}")
         total += len(sps) / sum(1 / v for v in sps)  # steps/s over the windows together
     return total
+
+
+def rate(marks, t0, t1):
+    """Steps/s of one run between times t0 and t1 from its (time, global_step, threads) marks, the marks it rests on
+    and the threads its update phases used there; with fewer than two marks inside, the bound one more update phase
+    would give (steps/s below it)."""
+    inside = [(t, step, n) for t, step, n in marks if t0 <= t <= t1]
+    threads = [n for _, _, n in inside]
+    if len(inside) < 2:
+        return 50 / (t1 - t0), len(inside), threads
+    return (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0]), len(inside), threads
+
+
+def shared_run(setting, scenario, window):
+    """Steps/s of each sac_hier.py run of ``scenario``, started as ``setting`` says, over ``window`` seconds in which
+    all of them are learning. Each logs every update phase (50 steps); its marks are the times its lines arrive."""
+    flags, extra = SHARING[setting]
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    env.update(extra, PYTHONUNBUFFERED="1")
+    runs, others = [], []  # runs: (process, marks)
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            if scenario == "busy":
+                others.append(subprocess.Popen([sys.executable, "-c", "while True: pass"]))
+            for i in range(SCENARIOS[scenario]):
+                if i == 1 and scenario == "staggered":
+                    time.sleep(STAGGER_S)
+                cmd = command("sac", 10**6, None, os.path.join(tmp, str(i)), log_freq=50) + flags
+                proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+                marks = []
+                threading.Thread(target=read_marks, args=(proc.stdout, marks), daemon=True).start()
+                runs.append((proc, marks))
+            deadline = time.monotonic() + 900
+            while not all(marks and marks[-1][1] > LEARNING_STARTS for _, marks in runs):  # all past an update phase
+                if time.monotonic() > deadline or any(proc.poll() is not None for proc, _ in runs):
+                    sys.exit(f"--sharing {setting} {scenario}: a run ended or did not start learning")
+                time.sleep(0.2)
+            t0 = time.monotonic()
+            time.sleep(window)
+            t1 = time.monotonic()
+        finally:
+            for proc in [p for p, _ in runs] + others:
+                proc.kill()
+                proc.wait()
+    return [rate(marks, t0, t1) for _, marks in runs]
+
+
+def read_marks(stream, marks):
+    for line in stream:
+        found = re.match(r"global_step=(\d+) .*charts/threads=(\d+)", line)
+        if found:
+            marks.append((time.monotonic(), int(found.group(1)), int(found.group(2))))
+
+
+def sharing(settings, scenarios, window):
+    """--sharing: each scenario's runs with each setting, alternated; steps/s per run and the machine's total, and
+    the targets: the default against the setting each is measured against."""
+    out = {}
+    for scenario in scenarios:
+        out[scenario] = {}
+        for setting in settings:
+            got = shared_run(setting, scenario, window)
+            runs = [r for r, _, _ in got]
+            threads = [{n: used.count(n) for n in sorted(set(used))} for _, _, used in got]  # phases per count
+            out[scenario][setting] = {"runs": runs, "total": sum(runs), "marks_in_window": [n for _, n, _ in got],
+                                      "threads_of_the_phases": threads}
+            print(f"{scenario} {setting}: {' + '.join(f'{r:.1f}' for r in runs)} steps/s, threads {threads}",
+                  flush=True)
+    targets = {}
+    for scenario, (against, goal) in TARGETS.items():
+        if scenario in out and {"default", against} <= set(out[scenario]):
+            ratio = out[scenario]["default"]["total"] / out[scenario][against]["total"]
+            targets[scenario] = {"default / " + against: ratio, "target": goal, "met": ratio >= goal}
+    return out, targets
 
 
 def op_s_per_step(threads, steps=400):
@@ -169,9 +260,27 @@ def main(argv=None):
     p.add_argument("--programs", nargs="+", choices=list(PROGRAMS), help="default: all (authors with --authors-config)")
     p.add_argument("--authors-config", help="a PandaSlide-v3 HiER+ [HER] config.yaml in the authors' code folder")
     p.add_argument("--authors-python", default=sys.executable, help="the python of the authors' code's venv")
-    p.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "throughput.json"))
+    p.add_argument("--sharing", action="store_true", help="the thread default when cores are shared (its own JSON)")
+    p.add_argument("--settings", nargs="+", choices=list(SHARING), default=list(SHARING), help="--sharing: the starts")
+    p.add_argument("--scenarios", nargs="+", choices=list(SCENARIOS), default=list(SCENARIOS), help="--sharing")
+    p.add_argument("--window", type=float, default=40, help="--sharing: seconds measured while every run learns")
+    p.add_argument("--out", help="the JSON (default: results/throughput.json, --sharing: throughput_sharing.json)")
     given = argv if argv is not None else sys.argv[1:]
     a = p.parse_args(given)
+    a.out = a.out or os.path.join(ROOT, "benchmarks", "results", "throughput_sharing.json" if a.sharing else
+                                  "throughput.json")
+    if a.sharing:
+        per_scenario, targets = sharing(a.settings, a.scenarios, a.window)
+        result = {"date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+                  "command": " ".join(["python", "benchmarks/throughput.py", *given]), "machine": machine(),
+                  "config": {"env_id": ENV_ID, "flags": "--hier --ise self-paced", "window_s": a.window,
+                             "stagger_s": STAGGER_S, "settings": {k: SHARING[k] for k in a.settings},
+                             "scenarios": {k: SCENARIOS[k] for k in a.scenarios}},
+                  "steps_per_s": per_scenario, "targets": targets}
+        with open(a.out, "w") as f:
+            json.dump(result, f, indent=2, allow_nan=False)
+        print(json.dumps(targets, indent=1), f"\nwrote {a.out}", sep="\n")
+        return
     names = a.programs or [n for n in PROGRAMS if n != "authors" or a.authors_config]
     if "authors" in names and not (a.authors_config and os.path.isfile(a.authors_config)):
         p.error(f"--programs authors needs --authors-config, an existing file (got {a.authors_config!r})")

@@ -1,16 +1,20 @@
-"""The SAC update of a script against the authors' Agent.update, from the same weights on the same batches.
+"""The update of an agent file against the authors' Agent.update (SAC, TD3 or DDPG), from the same weights on the
+same batches with the same noise draws, and for TD3 and DDPG the collection noise too.
 
     python -m benchmarks.authors_checks.update_check <dest>/code authors.pkl [script]
 
 ``<dest>/code``: the authors' code (its ``rltrain`` package is imported; it needs only torch, numpy and scipy);
 ``authors.pkl``: the rows replay_authors.py stored (batches are drawn from them); ``script``: the agent file whose
-Actor, SoftQNetwork and ``update`` run (default: the repository's sac_hier.py; the ``update`` closure's source is
-taken from the file and run as it is; it imports this repository's buffers.py and curriculum.py). Both start from
-the authors' initial weights, copied into ours, and draw the policy noise from one torch generator state each
-update; the printout is the largest |difference| of the parameters and the losses after 1, 2, 5, 10, 100 and 500
-updates.
+networks and ``update`` run (default: the repository's sac_hier.py; td3_hier.py and ddpg_hier.py check against the
+authors' td3 and ddpg agents; the ``update`` closure's source is taken from the file and run as it is; it imports
+this repository's buffers.py and curriculum.py). Both start from the authors' initial weights, copied into ours, and
+draw their noise (SAC's policy noise, TD3's target smoothing) from one torch generator state each update. The
+updates run in phases of 50, as both loops do: the authors' TD3 counts its policy delay within a phase, ours over
+the run. The printout is the largest |difference| of the parameters and the losses after 1, 2, 5, 10, 100 and 500
+updates (10 phases).
 """
 
+import importlib
 import importlib.util
 import os
 import pickle
@@ -22,10 +26,12 @@ import numpy as np
 import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+UPDATE_EVERY = 50  # updates per phase, both codes' default
 code, rows = sys.argv[1], pickle.load(open(sys.argv[2], "rb"))
 script = sys.argv[3] if len(sys.argv) > 3 else os.path.join(ROOT, "sac_hier.py")
+algo = os.path.basename(script).split("_")[0]  # sac, td3 or ddpg
 sys.path.insert(0, code)  # the authors' code, given on the command line
-from rltrain.agents.sac.agent import Agent  # noqa: E402
+Agent = importlib.import_module(f"rltrain.agents.{algo}.agent").Agent
 
 spec = importlib.util.spec_from_file_location("agent_script", script)
 ours = importlib.util.module_from_spec(spec)
@@ -33,31 +39,50 @@ spec.loader.exec_module(ours)
 torch.manual_seed(0)
 cfg = {"general": {"seed": 0, "init_weights": {"bool": False}}, "environment": {"obs_dim": 21, "act_dim": 3},
        "agent": {"gamma": 0.95, "polyak": 0.995, "learning_rate": 1e-3, "sac": {"alpha": 0.1}, "hidden_sizes":
-                 [256, 256, 256], "boundary_min": [-1.0] * 3, "boundary_max": [1.0] * 3}}
+                 [256, 256, 256], "boundary_min": [-1.0] * 3, "boundary_max": [1.0] * 3,
+                 "td3": {"target_noise": 0.2, "noise_clip": 0.5, "policy_delay": 2, "act_noise": 0.1},
+                 "ddpg": {"act_noise": 0.1}}}
 theirs = Agent(torch.device("cpu"), cfg)
+their_qs = [theirs.ac.q] if algo == "ddpg" else [theirs.ac.q1, theirs.ac.q2]
+linears = [[m for m in q.q if isinstance(m, torch.nn.Linear)] for q in their_qs]
+pi = theirs.ac.pi
 
 space = types.SimpleNamespace(high=np.ones(3, np.float32), low=-np.ones(3, np.float32))
-actor, qf, qf_target = ours.Actor(21, 3, 256, space), ours.SoftQNetwork(21, 3, 256), ours.SoftQNetwork(21, 3, 256)
-pi = theirs.ac.pi
-actor.load_state_dict({**{k: v for k, v in pi.state_dict().items() if k.startswith("net.")},
-                       **{k.replace("mu_layer", "fc_mean").replace("log_std_layer", "fc_logstd"): v
-                          for k, v in pi.state_dict().items() if not k.startswith("net.")},
-                       "action_scale": actor.action_scale, "action_bias": actor.action_bias})
+if algo == "sac":
+    actor, critic = ours.Actor(21, 3, 256, space), ours.SoftQNetwork
+    actor.load_state_dict({**{k: v for k, v in pi.state_dict().items() if k.startswith("net.")},
+                           **{k.replace("mu_layer", "fc_mean").replace("log_std_layer", "fc_logstd"): v
+                              for k, v in pi.state_dict().items() if not k.startswith("net.")},
+                           "action_scale": actor.action_scale, "action_bias": actor.action_bias})
+else:  # their pi.pi: Linear, ReLU, Linear, ReLU, Linear, ReLU, Linear, Tanh
+    actor, critic = ours.Actor(21, 3, 256, space, 0.1), ours.QNetwork
+    layers = [m for m in pi.pi if isinstance(m, torch.nn.Linear)]
+    names = ["net.0", "net.2", "net.4", "fc_mu"]
+    actor.load_state_dict({**{f"{n}.{p}": getattr(lin, p) for n, lin in zip(names, layers) for p in ("weight", "bias")},
+                           "action_scale": actor.action_scale, "action_bias": actor.action_bias})
+qf, qf_target = critic(21, 3, 256, len(their_qs)), critic(21, 3, 256, len(their_qs))
 with torch.no_grad():
-    linears = [[m for m in q.q if isinstance(m, torch.nn.Linear)] for q in (theirs.ac.q1, theirs.ac.q2)]
     for i, (w, b) in enumerate(zip(qf.weights, qf.biases)):
         w.copy_(torch.stack([lin[i].weight.T for lin in linears]))
         b.copy_(torch.stack([lin[i].bias[None] for lin in linears]))
 qf_target.load_state_dict(qf.state_dict())
 qf_target.requires_grad_(False)
+actor_target = ours.Actor(21, 3, 256, space, 0.1) if algo != "sac" else None
+if actor_target is not None:
+    actor_target.load_state_dict(actor.state_dict())
+    actor_target.requires_grad_(False)
 
 # the update closure of the script, run on these objects
 source = open(script).read()
 start = source.index("    def update(data):")
 body = textwrap.dedent(source[start:source.index("\n    # ", start)])
-scope = dict(torch=torch, np=np, actor=actor, qf=qf, qf_target=qf_target, act_dim=3,
-             targets=list(qf_target.parameters()), sources=list(qf.parameters()),
-             args=types.SimpleNamespace(autotune=False, alpha=0.1, gamma=0.95, tau=0.005),
+targets = ([] if actor_target is None else list(actor_target.parameters())) + list(qf_target.parameters())
+sources = ([] if actor_target is None else list(actor.parameters())) + list(qf.parameters())
+stats = {"n_updates": 0, "actor_loss": torch.zeros(())}
+scope = dict(torch=torch, np=np, actor=actor, actor_target=actor_target, qf=qf, qf_target=qf_target, act_dim=3,
+             targets=targets, sources=sources, stats=stats,
+             args=types.SimpleNamespace(autotune=False, alpha=0.1, gamma=0.95, tau=0.005, policy_noise=0.2,
+                                        noise_clip=0.5, policy_frequency=2),
              q_optimizer=torch.optim.Adam(qf.parameters(), lr=1e-3, fused=True),
              actor_optimizer=torch.optim.Adam(actor.parameters(), lr=1e-3, fused=True),
              log_alpha=torch.nn.Parameter(torch.zeros(1)))
@@ -69,17 +94,44 @@ def their_params():
     return [p for p in pi.parameters()] + q
 
 
+print(f"# {algo}: python -m benchmarks.authors_checks.update_check <dest>/code authors.pkl {os.path.basename(script)}")
 rng = np.random.default_rng(0)
+their_pi = None
 for k in range(1, 501):
     idx = rng.integers(0, len(rows["rew"]), 256)
     batch = {key: torch.as_tensor(rows[key][idx]) for key in ("obs", "act", "rew", "next_obs", "term")}
     state = torch.get_rng_state()
-    their_q, their_pi, _ = theirs.update(dict(obs=batch["obs"], act=batch["act"], rew=batch["rew"], obs2=batch[
-        "next_obs"], done=batch["term"], weights=torch.ones(256)), 0)
+    their_q, pi_loss, _ = theirs.update(dict(obs=batch["obs"], act=batch["act"], rew=batch["rew"], obs2=batch[
+        "next_obs"], done=batch["term"], weights=torch.ones(256)), (k - 1) % UPDATE_EVERY)  # j of the phase
+    their_pi = their_pi if pi_loss is None else pi_loss  # TD3: the last delayed actor loss, as ours reports
     torch.set_rng_state(state)
     _, losses = scope["update"]([*batch.values(), torch.ones(256)])
+    stats["n_updates"] += 1
     if k in (1, 2, 5, 10, 100, 500):
         mine = [p for p in actor.parameters()] + [w for w in qf.weights]
         dp = max(float((a - b).abs().max()) for a, b in zip(mine, their_params()))
         print(f"after {k:3d} updates: max |param diff| {dp:.2e}; qf_loss {float(losses['qf_loss']):.6f} vs "
               f"{their_q:.6f}; actor_loss {float(losses['actor_loss']):.6f} vs {their_pi:.6f}")
+
+if algo != "sac":  # collection noise: theirs mu + act_noise * N(0, 1) from numpy, clipped; ours from torch
+    obs = torch.as_tensor(rows["obs"][:2000])
+    with torch.no_grad():
+        mu = actor(obs)
+    torch.manual_seed(1)
+    mine = np.stack([ours.Actor.act(actor, {"observation": o[:18].numpy(), "desired_goal": o[18:].numpy()})
+                     for o in obs])
+    torch.manual_seed(1)
+    draws = np.stack([torch.randn(3).numpy() for _ in range(len(obs))])  # the draws ours made, in order
+    fed = iter(draws)
+    real_randn = np.random.randn
+    np.random.randn = lambda n: next(fed)  # their get_action, fed our draws
+    theirs_fed = np.stack([theirs.get_action(o.numpy(), False, theirs.act_noise) for o in obs])
+    np.random.randn = real_randn
+    np.random.seed(1)
+    theirs_own = np.stack([theirs.get_action(o.numpy(), False, theirs.act_noise) for o in obs])
+    inside = (np.abs(mine) < 1) & (np.abs(theirs_own) < 1)  # unclipped entries: the noise itself
+    print(f"collection noise, {len(obs)} observations: max |ours - theirs| with the same N(0, 1) draws "
+          f"{np.abs(mine - theirs_fed).max():.2e}; std of (action - mu) where unclipped: ours "
+          f"{(mine - mu.numpy())[inside].std():.4f}, theirs with their own draws "
+          f"{(theirs_own - mu.numpy())[inside].std():.4f}; clipped entries: ours {(np.abs(mine) == 1).mean():.3f}, "
+          f"theirs {(np.abs(theirs_own) == 1).mean():.3f}")

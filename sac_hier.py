@@ -328,7 +328,8 @@ def main():
             finite = torch.ones((), dtype=torch.bool, device=device)
             if not args.threads:  # two runs, or a busy process, on these cores: fewer threads
                 threads, cpu_reading = idle_cores(cpu_reading)
-                torch.set_num_threads(threads)
+                if threads != torch.get_num_threads():  # torch's call also drops oneDNN's caches
+                    torch.set_num_threads(threads)
             for _ in range(args.update_every):
                 batch, n_ser = buffers.sample_mixed(b_ser, b_hier, args.batch_size, rng, beta)  # lines 24-26
                 with torch.autocast(device.type, torch.bfloat16, enabled=args.bf16):  # --bf16: the matmuls only

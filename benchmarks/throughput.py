@@ -149,20 +149,24 @@ def read_marks(stream, marks):
             marks.append((time.monotonic(), int(found.group(1)), int(found.group(2))))
 
 
-def sharing(settings, scenarios, window):
-    """--sharing: each scenario's runs with each setting, alternated; steps/s per run and the machine's total, and
-    the targets: the default against the setting each is measured against."""
+def sharing(settings, scenarios, window, rounds):
+    """--sharing: each scenario's runs with each setting, the settings alternated in each round; steps/s per run
+    and the machine's total (the median over the rounds), and the targets: the default against the setting each is
+    measured against."""
     out = {}
     for scenario in scenarios:
-        out[scenario] = {}
+        out[scenario] = {setting: {"rounds": []} for setting in settings}
+        for r in range(rounds):
+            for setting in settings:
+                got = shared_run(setting, scenario, window)
+                runs = [rate for rate, _, _ in got]
+                threads = [{n: used.count(n) for n in sorted(set(used))} for _, _, used in got]  # phases per count
+                out[scenario][setting]["rounds"].append({"runs": runs, "total": sum(runs), "marks_in_window": [
+                    n for _, n, _ in got], "threads_of_the_phases": threads})
+                print(f"{scenario} {setting} round {r + 1}/{rounds}: {' + '.join(f'{x:.1f}' for x in runs)} steps/s,"
+                      f" threads {threads}", flush=True)
         for setting in settings:
-            got = shared_run(setting, scenario, window)
-            runs = [r for r, _, _ in got]
-            threads = [{n: used.count(n) for n in sorted(set(used))} for _, _, used in got]  # phases per count
-            out[scenario][setting] = {"runs": runs, "total": sum(runs), "marks_in_window": [n for _, n, _ in got],
-                                      "threads_of_the_phases": threads}
-            print(f"{scenario} {setting}: {' + '.join(f'{r:.1f}' for r in runs)} steps/s, threads {threads}",
-                  flush=True)
+            out[scenario][setting]["total"] = statistics.median(x["total"] for x in out[scenario][setting]["rounds"])
     targets = {}
     for scenario, (against, goal) in TARGETS.items():
         if scenario in out and {"default", against} <= set(out[scenario]):
@@ -264,17 +268,19 @@ def main(argv=None):
     p.add_argument("--settings", nargs="+", choices=list(SHARING), default=list(SHARING), help="--sharing: the starts")
     p.add_argument("--scenarios", nargs="+", choices=list(SCENARIOS), default=list(SCENARIOS), help="--sharing")
     p.add_argument("--window", type=float, default=40, help="--sharing: seconds measured while every run learns")
+    p.add_argument("--rounds", type=int, default=1, help="--sharing: rounds of each scenario (the median is scored)")
     p.add_argument("--out", help="the JSON (default: results/throughput.json, --sharing: throughput_sharing.json)")
     given = argv if argv is not None else sys.argv[1:]
     a = p.parse_args(given)
     a.out = a.out or os.path.join(ROOT, "benchmarks", "results", "throughput_sharing.json" if a.sharing else
                                   "throughput.json")
     if a.sharing:
-        per_scenario, targets = sharing(a.settings, a.scenarios, a.window)
+        per_scenario, targets = sharing(a.settings, a.scenarios, a.window, a.rounds)
         result = {"date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
                   "command": " ".join(["python", "benchmarks/throughput.py", *given]), "machine": machine(),
                   "config": {"env_id": ENV_ID, "flags": "--hier --ise self-paced", "window_s": a.window,
-                             "stagger_s": STAGGER_S, "settings": {k: SHARING[k] for k in a.settings},
+                             "rounds": a.rounds, "stagger_s": STAGGER_S,
+                             "settings": {k: SHARING[k] for k in a.settings},
                              "scenarios": {k: SCENARIOS[k] for k in a.scenarios}},
                   "steps_per_s": per_scenario, "targets": targets}
         with open(a.out, "w") as f:

@@ -175,6 +175,27 @@ def sharing(settings, scenarios, window, rounds):
     return out, targets
 
 
+def sharing_table(result):
+    """The markdown table of a --sharing JSON: per scenario and setting the machine's total steps/s (median over the
+    rounds) with each run's rates, and the target of the default."""
+    settings = list(result["config"]["settings"])
+    lines = ["| scenario | " + " | ".join(f"`{s}`" for s in settings) + " | default / reference (target) |",
+             "|---|" + "---|" * (len(settings) + 1)]
+    for scenario, by_setting in result["steps_per_s"].items():
+        cells = []
+        for setting in settings:
+            rounds = by_setting[setting]["rounds"]
+            each = "; ".join(" + ".join(f"{x:.1f}" for x in r["runs"]) for r in rounds)
+            cells.append(f"{by_setting[setting]['total']:.1f} ({each})")
+        target = result["targets"].get(scenario)
+        ratio = "-" if target is None else ", ".join(
+            f"{v:.0%} of `{k.split(' / ')[1]}` (>= {target['target']:.0%}: {'met' if target['met'] else 'not met'})"
+            for k, v in target.items() if " / " in k)
+        lines.append(f"| {scenario} ({result['config']['scenarios'][scenario]} run(s)) | " + " | ".join(cells)
+                     + f" | {ratio} |")
+    return "\n".join(lines)
+
+
 def op_s_per_step(threads, steps=400):
     """Seconds per env step in sac_hier.py's fp32 matrix products (its update, 50 updates every 50 steps, and its
     acting forward pass) and in its other torch ops, each op timed as a short in-process run dispatches it."""
@@ -285,7 +306,7 @@ def main(argv=None):
                   "steps_per_s": per_scenario, "targets": targets}
         with open(a.out, "w") as f:
             json.dump(result, f, indent=2, allow_nan=False)
-        print(json.dumps(targets, indent=1), f"\nwrote {a.out}", sep="\n")
+        print(sharing_table(result), f"wrote {a.out}", sep="\n")
         return
     names = a.programs or [n for n in PROGRAMS if n != "authors" or a.authors_config]
     if "authors" in names and not (a.authors_config and os.path.isfile(a.authors_config)):

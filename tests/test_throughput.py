@@ -58,3 +58,27 @@ def test_floor_times_the_matrix_products_of_a_real_update():
     assert (sys.argv, sys.path) == (argv, path)  # the in-process run leaves the interpreter as it was
     assert 0 < ops["gemm"] < 1 and 0 < ops["other"] < 1
     assert 0 < throughput.env_s_per_step(steps=50) < 0.1
+
+
+def test_sharing_rate_is_steps_over_time_between_the_marks_inside_the_window():
+    marks = [(0.5, 1000, 2), (1.0, 1050, 2), (3.0, 1150, 1), (5.0, 1250, 1), (9.0, 1300, 1)]
+    assert throughput.rate(marks, 1.0, 5.0) == ((1250 - 1050) / (5.0 - 1.0), 3, [2, 1, 1])
+    assert throughput.rate(marks, 5.5, 8.0) == (50 / 2.5, 0, [])  # no mark inside: the bound of one more phase
+
+
+def test_sharing_runs_the_default_without_a_threads_flag():
+    assert "--threads" not in throughput.command("sac", 10, None, "runs")
+    assert throughput.SHARING["default"] == ([], {})
+    assert throughput.SHARING["threads-1"][0] == ["--threads", "1"]
+
+
+def test_sharing_table_gives_the_medians_each_round_and_the_target():
+    result = {"config": {"settings": {"default": [], "threads-1": []}, "scenarios": {"together": 2}},
+              "steps_per_s": {"together": {
+                  "default": {"total": 70.0, "rounds": [{"runs": [35.0, 35.0]}, {"runs": [30.0, 40.0]}]},
+                  "threads-1": {"total": 80.0, "rounds": [{"runs": [40.0, 40.0]}]}}},
+              "targets": {"together": {"default / threads-1": 0.875, "target": 0.9, "met": False}}}
+    table = throughput.sharing_table(result).splitlines()
+    assert table[0] == "| scenario | `default` | `threads-1` | default / reference (target) |"
+    assert table[2] == ("| together (2 run(s)) | 70.0 (35.0 + 35.0; 30.0 + 40.0) | 80.0 (40.0 + 40.0) | "
+                        "88% of `threads-1` (>= 90%: not met) |")

@@ -287,6 +287,12 @@ def _fetch_reset_sim(u, c: float) -> bool:
 # ---------------------------------------------------------------------------------------------------
 # 3. Env adapters: family, vectorised reward / termination (for HER), the scripts' env
 # ---------------------------------------------------------------------------------------------------
+# Eq. 2's predefined lambda, start and end, per family: the values of the authors' experiment configs ("Panda: -50;
+# Gym: -100" to -10, Gym being their Fetch and PointMaze runs), not scaled by the horizon. The paper states only
+# Panda's -50 to -10. Other envs: -H to -H/5.
+PREDEFINED_LAMBDA = {"panda": (-50.0, -10.0), "fetch": (-100.0, -10.0), "maze": (-100.0, -10.0)}
+
+
 def env_family(env) -> str | None:
     """"panda", "fetch" or "maze" from the type of env.unwrapped; None for any other env."""
     u = env.unwrapped

@@ -91,8 +91,8 @@ class Args:
     hier_buffer_size: int = 1_000_000  # the capacity of the highlight buffer B_hier
     hier_lambda_mode: Literal["fix", "predefined", "ama"] = "predefined"  # lambda: fix, Eq. 2 or Eq. 3
     hier_lambda_fix: float = -20.0  # Z_lambda: the constant lambda of the fix mode
-    hier_lambda_start: Optional[float] = None  # predefined lambda at t = 0 (default: -H for horizon H; -50 on Panda)
-    hier_lambda_end: Optional[float] = None  # predefined lambda after saturation (default: -H/5; -10 on Panda)
+    hier_lambda_start: Optional[float] = None  # Eq. 2's lambda at t = 0 (default: -50 on Panda, -100 on Fetch/mazes)
+    hier_lambda_end: Optional[float] = None  # predefined lambda after saturation (default: -10)
     hier_lambda_z_sat: float = 0.8  # z_sat of Eq. 2: share of total timesteps after which lambda saturates
     hier_lambda_profile: Literal["linear", "sqrt", "quad"] = "linear"  # profile of the predefined lambda
     hier_ama_lambda0: Optional[float] = None  # lambda_0 of Eq. 3, used until w returns are seen (default: -H)
@@ -473,8 +473,10 @@ def open_envs(args):
     H = env.spec.max_episode_steps  # the horizon
     if H is None:
         sys.exit(f"error: --env-id {args.env_id!r} has no time limit (max_episode_steps); HiER needs episodes")
-    resolved = {"gamma": 1.0 if curriculum.env_family(env) == "maze" else 0.95, "hier_lambda_start": -float(H),
-                "hier_lambda_end": -H / 5.0, "hier_ama_lambda0": -float(H), "hier_ama_lambda_max": -H / 5.0,
+    family = curriculum.env_family(env)
+    lambda_start, lambda_end = curriculum.PREDEFINED_LAMBDA.get(family, (-float(H), -H / 5.0))  # Eq. 2's ends
+    resolved = {"gamma": 1.0 if family == "maze" else 0.95, "hier_lambda_start": lambda_start,
+                "hier_lambda_end": lambda_end, "hier_ama_lambda0": -float(H), "hier_ama_lambda_max": -H / 5.0,
                 "hier_xi_mode": "prioritized" if args.per else "fix",
                 "ise_delta": curriculum.DEFAULT_DELTA.get(args.ise)}
     args = replace(args, **{k: v for k, v in resolved.items() if getattr(args, k) is None})

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from conftest import AGENTS, load_agent  # noqa: E402
+
 import curriculum  # noqa: E402
 from curriculum import E2HISEWrapper, ISECurriculum, SuccessEndsEpisode, env_family, goal_env_functions  # noqa: E402
 
@@ -453,3 +455,21 @@ def test_env_family():
     assert env_family(make("FetchPush-v4")) == "fetch"
     assert env_family(make("PointMaze-S-v3")) == "maze"
     assert env_family(gym.make("CartPole-v1")) is None
+
+
+@pytest.mark.parametrize("agent", AGENTS)
+@pytest.mark.parametrize("env_id, lambda_start, H", [("PandaPush-v3", -50.0, 50), ("FetchPush-v4", -100.0, 50),
+                                                     ("PointMaze-Wall-v3", -100.0, 500)])
+def test_predefined_lambda_default_per_family(agent, env_id, lambda_start, H):
+    """Eq. 2's default ends are the authors' per family (-50 on Panda, -100 on Fetch and the mazes, to -10), not
+    -H to -H/5 (-500 to -100 on the mazes, -50 to -10 on Fetch); a flag still sets its own value."""
+    module = load_agent(agent)
+    env, eval_env, _, horizon, args = module.open_envs(module.Args(env_id=env_id))
+    env.close()
+    eval_env.close()
+    assert horizon == H
+    assert (args.hier_lambda_start, args.hier_lambda_end) == (lambda_start, -10.0)
+    env, eval_env, _, _, args = module.open_envs(module.Args(env_id=env_id, hier_lambda_start=-30.0))
+    env.close()
+    eval_env.close()
+    assert (args.hier_lambda_start, args.hier_lambda_end) == (-30.0, -10.0)

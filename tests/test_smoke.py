@@ -38,7 +38,8 @@ def test_headline_short_budget(agent, env_id, tmp_path):
     saved = json.load(open(os.path.join(run_dir, "args.json")))
     assert saved["env_id"] == env_id and saved["hier"] and saved["her"] and saved["ise"] == "self-paced"
     horizon = 500 if "Maze" in env_id else 50
-    assert saved["horizon"] == horizon and saved["hier_lambda_start"] == -horizon  # resolved defaults are recorded
+    assert saved["horizon"] == horizon  # resolved defaults are recorded: Eq. 2 from -50 (Panda) or -100 (else)
+    assert (saved["hier_lambda_start"], saved["hier_lambda_end"]) == (-50.0 if "Panda" in env_id else -100.0, -10.0)
     assert saved["gamma"] == (1.0 if "Maze" in env_id else 0.95)
     assert saved["hier_xi_mode"] == "fix" and saved["ise_delta"] == 0.05
     summary = json.load(open(os.path.join(run_dir, "summary.json")))

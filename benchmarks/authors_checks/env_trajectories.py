@@ -31,16 +31,19 @@ NEAR_GOAL_SEEDS = range(5, 10)  # mazes: the goal drawn in the reset cell (reset
 FIELDS = ("observation", "achieved_goal", "desired_goal", "reward", "terminated", "truncated", "success")
 MJ_STATE = ("time", "qpos", "qvel", "act", "ctrl", "qacc_warmstart", "mocap_pos", "mocap_quat")  # what mjData keeps
 # name in the saved file -> (ours, the authors' task and maze_map of cfg_framework/config_maze.yaml)
-ENVS = {"panda": {"PandaPush": ("PandaPush-v3", None), "PandaSlide": ("PandaSlide-v3", None)},
+ENVS = {"panda": {"PandaPush": ("PandaPush-v3", ("PandaPush-v3", None)),
+                  "PandaSlide": ("PandaSlide-v3", ("PandaSlide-v3", None))},
         "fetch": {"FetchPush": ("FetchPush-v4", ("FetchPush-v2", None))},
         "maze": {"PointMaze-Wall": ("PointMaze-Wall-v3", ("PointMaze_UMaze-v3", "7x7_wall")),
                  "PointMaze-S": ("PointMaze-S-v3", ("PointMaze_UMaze-v3", "7x7_S"))}}
+OUR_IDS = {name: ours for envs in ENVS.values() for name, (ours, _) in envs.items()}
+AUTHORS_TASKS = {name: theirs for envs in ENVS.values() for name, (_, theirs) in envs.items()}
 
 
 def authors_task(task_name: str, maze: str | None):
-    """The authors' task env (GymFetch or GymMaze) as their logger configures it from cfg_exp/single/config.yaml:
-    max_ep_len from cfg_framework/config_tasks.yaml, the maze map from cfg_framework/config_maze.yaml. Needs their
-    code folder as the working directory and on the path."""
+    """The authors' task env (GymPanda, GymFetch or GymMaze) as their logger configures it from
+    cfg_exp/single/config.yaml: max_ep_len from cfg_framework/config_tasks.yaml, the maze map from
+    cfg_framework/config_maze.yaml. Needs their code folder as the working directory and on the path."""
     import yaml
     from rltrain.taskenvs.builder import make_taskenv
 
@@ -50,7 +53,7 @@ def authors_task(task_name: str, maze: str | None):
 
     cfg, fw = load("cfg_exp/single/config.yaml"), load("cfg_framework/config_framework.yaml")
     tasks, mazes = load("cfg_framework/config_tasks.yaml"), load("cfg_framework/config_maze.yaml")["mazes"]
-    env_name = "gymmaze" if maze else "gymfetch"
+    env_name = {"Panda": "gympanda", "Fetch": "gymfetch"}.get(task_name[:5], "gymmaze")
     cfg["environment"]["name"], cfg["environment"]["task"]["name"] = env_name, task_name
     cfg["sampler"]["max_ep_len"] = tasks[env_name][task_name]["max_ep_len"]
     if maze:

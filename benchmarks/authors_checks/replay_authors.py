@@ -1,48 +1,120 @@
-"""The authors' replay path on 60 scripted PandaPush-v3 episodes: their GymPanda, HER and ReplayBuffer, stored as
+"""The authors' replay path on scripted episodes of one env: their task env (GymPanda, GymFetch or GymMaze, built
+as env_trajectories.authors_task does), their HER (final, k = 4, state check) and their ReplayBuffer, stored as
 their runner does (real transitions, then HER if the episode was truncated). Run in their venv, from their code:
 
     cd <dest>/code && PYTHONPATH=. <dest>/venv/bin/python <repo>/benchmarks/authors_checks/replay_authors.py \
-        <config.yaml> authors.pkl
+        ENV authors.pkl
+
+ENV: PandaPush (PandaPush-v3), FetchPush (FetchPush-v2), PointMaze-Wall or PointMaze-S (PointMaze_UMaze-v3 with
+their maps 7x7_wall, 7x7_S). The episodes: 60 pushes from behind the object towards the goal on PandaPush and
+FetchPush, with Gaussian action noise growing with the reset seed; on each maze 10 walks along the shortest path of
+cells to the goal cell, with noise growing likewise, and 10 of uniform random actions. Some succeed (terminated,
+not relabelled), the others are relabelled where the object (the point) moved. replay_ours.py replays them through
+ours. The file holds the episodes, whether HER relabelled each, and the buffer's rows (``term``: their done flag).
 """
 
+import os
 import pickle
 import sys
+from collections import deque
 
 import numpy as np
-import yaml
-from rltrain.algos.her.HER import HER
-from rltrain.buffers.replay import ReplayBuffer
-from rltrain.taskenvs.GymPanda import GymPanda
 
-cfg, fw = yaml.safe_load(open(sys.argv[1])), yaml.safe_load(open("cfg_framework/config_framework.yaml"))
-fw.update(yaml.safe_load(open("cfg_framework/config_tasks.yaml")))
-task = GymPanda(cfg, fw)
-buf = ReplayBuffer(21, 3, 200_000)
-her = HER(cfg, fw, task, buf)
-episodes = []
-for seed in range(60):
-    od, _ = task.env.reset(seed=seed)
-    o = np.concatenate((od["observation"], od["desired_goal"]))
-    rng, ep, raw = np.random.default_rng(1000 + seed), [], []
-    while True:  # push from behind the object towards the goal, with noise growing with the seed
-        ee, obj, goal = o[0:3], o[6:9], o[18:21]
-        behind = obj + 0.05 * (obj - goal) / (np.linalg.norm(obj - goal) + 1e-9)
-        target = behind if np.linalg.norm(ee[:2] - behind[:2]) > 0.02 and len(ep) < 25 else goal
-        a = np.clip(10 * (target - ee) + rng.normal(0, 0.3 + 0.02 * seed, 3), -1, 1).astype(np.float32)
-        o2d, r, terminated, truncated, _ = task.env.step(a)
-        o2 = np.concatenate((o2d["observation"], o2d["desired_goal"]))
-        ep.append((o, a, float(r), o2, False if len(ep) + 1 == 50 else terminated or truncated))
-        raw.append(dict(obs=od["observation"], ag=od["achieved_goal"], dg=od["desired_goal"], a=a, r=float(r),
-                        obs2=o2d["observation"], ag2=o2d["achieved_goal"], term=terminated, trunc=truncated))
-        o, od = o2, o2d
-        if terminated or truncated:
-            break
-    for transition in ep:
-        buf.store(*transition)
-    if truncated:
-        her.add_virtial_experience(ep)
-    episodes.append(raw)
-n = buf.size
-pickle.dump(dict(episodes=episodes, obs=buf.obs_buf[:n], act=buf.act_buf[:n], rew=buf.rew_buf[:n],
-                 next_obs=buf.obs2_buf[:n], term=buf.done_buf[:n]), open(sys.argv[2], "wb"))
-print(f"{len(episodes)} episodes, {sum(e[-1]['term'] for e in episodes)} successes, {n} rows")
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # env_trajectories.py, beside this file
+from env_trajectories import AUTHORS_TASKS, authors_task  # noqa: E402
+from rltrain.algos.her.HER import HER  # noqa: E402
+from rltrain.buffers.replay import ReplayBuffer  # noqa: E402
+
+EPISODES = {"PandaPush": 60, "FetchPush": 60, "PointMaze-Wall": 20, "PointMaze-S": 20}
+
+
+def push(o: np.ndarray, t: int, grip: slice, obj: slice, noise: np.ndarray) -> np.ndarray:
+    """Panda and Fetch: to the point 5 cm behind the object (Fetch: from 5 cm above it), then on towards the goal;
+    Fetch's fingers kept closed."""
+    hand, box, goal = o[grip], o[obj], o[-3:]
+    if len(noise) == 3:  # Panda, as the earlier replay check pushed: along the line object - goal in 3-D
+        behind = box + 0.05 * (box - goal) / (np.linalg.norm(box - goal) + 1e-9)
+        target = behind if np.linalg.norm(hand[:2] - behind[:2]) > 0.02 and t < 25 else goal
+        return np.clip(10 * (target - hand) + noise, -1, 1)
+    away = np.r_[box[:2] - goal[:2], 0] / (np.linalg.norm(box[:2] - goal[:2]) + 1e-9)
+    behind = box + 0.05 * away
+    gap = np.linalg.norm(hand[:2] - behind[:2])
+    target = behind + [0, 0, 0.05 * (gap > 0.04)] if gap > 0.02 and t < 25 else goal
+    return np.clip(np.r_[10 * (target - hand), -1] + noise, -1, 1)
+
+
+def cells_to_goal(maze, goal: np.ndarray) -> dict:
+    """Steps along free cells from every reachable cell to the goal's cell (breadth first)."""
+    start = tuple(int(x) for x in maze.cell_xy_to_rowcol(goal))
+    steps, frontier = {start: 0}, deque([start])
+    while frontier:
+        i, j = frontier.popleft()
+        for cell in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
+            if cell not in steps and maze.maze_map[cell[0]][cell[1]] != 1:
+                steps[cell] = steps[(i, j)] + 1
+                frontier.append(cell)
+    return steps
+
+
+def walk(o: np.ndarray, maze, steps: dict, noise: np.ndarray) -> np.ndarray:
+    """PointMaze: towards the centre of the neighbouring cell nearer the goal (the goal itself in its cell), damped."""
+    pos, vel, goal = o[0:2], o[2:4], o[-2:]
+    i, j = (int(x) for x in maze.cell_xy_to_rowcol(pos))
+    here = steps.get((i, j), 0)  # 0: in the goal's cell (or, rounding at a wall, outside the free cells)
+    near = [c for c in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)) if steps.get(c, here) < here]
+    target = maze.cell_rowcol_to_xy(np.array(near[0])) if near else goal
+    return np.clip(2 * (target - pos) - 0.5 * vel + noise, -1, 1)
+
+
+def action(name: str, o: np.ndarray, t: int, seed: int, rng, maze, steps) -> np.ndarray:
+    """The scripted action of episode ``seed`` at step t."""
+    if name == "PandaPush":  # observation: end effector 0:3, object 6:9
+        return push(o, t, slice(0, 3), slice(6, 9), rng.normal(0, 0.3 + 0.02 * seed, 3))
+    if name == "FetchPush":  # observation: gripper 0:3, object 3:6
+        return push(o, t, slice(0, 3), slice(3, 6), rng.normal(0, 0.3 + 0.02 * seed, 4))
+    if seed < EPISODES[name] // 2:
+        return walk(o, maze, steps, rng.normal(0, 0.2 + 0.1 * seed, 2))
+    return rng.uniform(-1, 1, 2)  # the other half of the maze episodes wanders, as a policy early in training does
+
+
+def main(name: str, out_path: str) -> None:
+    task = authors_task(*AUTHORS_TASKS[name])
+    task.config["buffer"]["her"] = {"goal_selection_strategy": "final", "n_sampled_goal": 4, "state_check": True}
+    u, horizon = task.env.unwrapped, task.max_ep_len
+    space = task.env.observation_space
+    obs_dim = space["observation"].shape[0] + space["desired_goal"].shape[0]
+    buf = ReplayBuffer(obs_dim, task.env.action_space.shape[0], 200_000)
+    her = HER(task.config, task.config_framework, task, buf)
+    episodes, relabelled = [], []
+    for seed in range(EPISODES[name]):
+        od, _ = task.env.reset(seed=seed)
+        o = np.concatenate((od["observation"], od["desired_goal"]))  # what every task env of theirs stores
+        rng, ep, raw = np.random.default_rng(1000 + seed), [], []
+        steps = cells_to_goal(u.maze, od["desired_goal"]) if name.startswith("PointMaze") else None
+        while True:
+            a = action(name, o, len(ep), seed, rng, getattr(u, "maze", None), steps).astype(np.float32)
+            o2, r, terminated, truncated, _ = task.step(a)
+            o2d = task.env.last[0]
+            ep.append((o, a, r, o2, False if len(ep) + 1 == horizon else terminated or truncated))  # as their runner
+            raw.append(dict(obs=od["observation"], ag=od["achieved_goal"], dg=od["desired_goal"], a=a, r=r,
+                            obs2=o2d["observation"], ag2=o2d["achieved_goal"], term=terminated, trunc=truncated))
+            o, od = o2, o2d
+            if terminated or truncated:
+                break
+        for transition in ep:
+            buf.store(*transition)
+        relabelled.append(bool(truncated and her.add_virtial_experience(ep)))
+        episodes.append(raw)
+    n = buf.size
+    with open(out_path, "wb") as f:
+        pickle.dump(dict(env=name, task=" ".join(x for x in AUTHORS_TASKS[name] if x), episodes=episodes,
+                         relabelled=relabelled, obs=buf.obs_buf[:n], act=buf.act_buf[:n], rew=buf.rew_buf[:n],
+                         next_obs=buf.obs2_buf[:n], term=buf.done_buf[:n]), f)
+    successes = sum(e[-1]["term"] for e in episodes)
+    print(f"{name}: {len(episodes)} episodes, {successes} successes, {sum(relabelled)} relabelled, {n} rows")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3 or sys.argv[1] not in EPISODES:
+        sys.exit(f"usage: replay_authors.py ENV OUT.pkl; ENV one of {', '.join(EPISODES)}")
+    main(*sys.argv[1:])

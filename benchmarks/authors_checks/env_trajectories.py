@@ -4,30 +4,37 @@
     <authors' venv>/bin/python -m benchmarks.authors_checks.env_trajectories panda authors.npz
     cd <dest>/code && PYTHONPATH=. <authors' venv>/bin/python <repo>/benchmarks/authors_checks/env_trajectories.py \
         fetch authors.npz --authors                                           # the same for maze
+    python -m benchmarks.authors_checks.env_trajectories fetch ours.npz
     python -m benchmarks.authors_checks.env_trajectories fetch ours_from_v2.npz --from-state authors.npz
-    python -m benchmarks.authors_checks.env_trajectories --compare ours.npz authors.npz
+    python -m benchmarks.authors_checks.env_trajectories --compare authors.npz ours.npz
 
 panda: PandaPush-v3 and PandaSlide-v3 through gym.make, the same code in both venvs. fetch: FetchPush, the authors'
-v2 through their GymFetch (``--authors``, in their venv and code folder) or our v4 through curriculum.make_env.
-maze: the paper's two mazes, the authors' PointMaze_UMaze-v3 with the maps of their cfg_framework/config_maze.yaml
+v2 through their GymFetch (``--authors``, in their venv and code folder; ``--authors-id FetchPush-v4`` where their
+code carries fetch_tasks.patch and gymnasium-robotics registers v4) or our v4 through curriculum.make_env. maze:
+the paper's two mazes, the authors' PointMaze_UMaze-v3 with the maps of their cfg_framework/config_maze.yaml
 through their GymMaze, or our PointMaze-Wall-v3 and PointMaze-S-v3. Each env is made once and reset with seeds
-0-4 in turn (what one reset leaves to the next stays in), and every episode runs the env's whole horizon (50 Fetch
-and Panda steps, 500 maze steps) of uniform actions drawn with numpy seed 100 + reset seed, stepping on past a
-termination. Saved per episode: observation, achieved and desired goal (reset row, then one row a step), reward,
-terminated, truncated and success (as the task env returns them), and for MuJoCo envs the simulator state after
-the reset. ``--from-state`` sets that state, and the desired goal, from another file after each reset, so the
-steps compare the dynamics alone. ``--compare`` prints, per field, the largest |difference| at the reset and over
-the steps, and in how many episodes and from which step they differ.
+0-4 (fetch and maze: 0-9) in turn (what one reset leaves to the next stays in), and every episode runs the env's
+whole horizon (50 Fetch and Panda steps, 500 maze steps), stepping on past a termination. Seeds 0-4 step uniform
+actions drawn with numpy seed 100 + reset seed; seeds 5-9 a scripted policy in closed loop (push on Fetch, walk
+on the mazes), so that some episodes succeed. Saved per episode: observation, achieved and desired goal (reset
+row, then one row a step), reward, terminated, truncated and success (as the task env returns them), the actions,
+and for MuJoCo envs the simulator state after the reset. ``--from-state`` sets that state, and the desired goal,
+from another file after each reset and steps that file's actions, so the steps compare the dynamics alone.
+``--compare`` prints, per field, the largest |difference| at the reset and over the steps, and in how many
+episodes and from which step they differ.
 """
 
 import argparse
 import json
 import os
+from collections import deque
 
 import numpy as np
 
 SEEDS = range(5)
-NEAR_GOAL_SEEDS = range(5, 10)  # mazes: the goal drawn in the reset cell (reset options), so that episodes succeed
+# seeds 5-9, so that episodes succeed: scripted actions, closed loop, with noise N(0, 0.1): on Fetch push(), on the
+# mazes walk()
+MORE_SEEDS = range(5, 10)
 FIELDS = ("observation", "achieved_goal", "desired_goal", "reward", "terminated", "truncated", "success")
 MJ_STATE = ("time", "qpos", "qvel", "act", "ctrl", "qacc_warmstart", "mocap_pos", "mocap_quat")  # what mjData keeps
 # name in the saved file -> (ours, the authors' task and maze_map of cfg_framework/config_maze.yaml)
@@ -102,13 +109,51 @@ def set_state(u, saved: dict, goal: np.ndarray) -> dict:
     return u._get_obs(u.point_env._get_obs()[0]) if hasattr(u, "point_env") else u._get_obs()
 
 
+def push(o: np.ndarray, t: int, grip: slice, obj: slice, noise: np.ndarray) -> np.ndarray:
+    """A scripted push on Panda (3-D actions) or Fetch (4-D, the fingers kept closed): the hand to the point 5 cm
+    behind the object (Fetch: from 5 cm above it), then on towards the goal. o: observation then desired goal."""
+    hand, box, goal = o[grip], o[obj], o[-3:]
+    if len(noise) == 3:  # Panda: along the line object - goal in 3-D (the first replay check's pushes)
+        behind = box + 0.05 * (box - goal) / (np.linalg.norm(box - goal) + 1e-9)
+        target = behind if np.linalg.norm(hand[:2] - behind[:2]) > 0.02 and t < 25 else goal
+        return np.clip(10 * (target - hand) + noise, -1, 1)
+    away = np.r_[box[:2] - goal[:2], 0] / (np.linalg.norm(box[:2] - goal[:2]) + 1e-9)
+    behind = box + 0.05 * away
+    gap = np.linalg.norm(hand[:2] - behind[:2])
+    target = behind + [0, 0, 0.05 * (gap > 0.04)] if gap > 0.02 and t < 25 else goal
+    return np.clip(np.r_[10 * (target - hand), -1] + noise, -1, 1)
+
+
+def cells_to_goal(maze, goal: np.ndarray) -> dict:
+    """Steps along free cells from every reachable cell to the goal's cell (breadth first)."""
+    start = tuple(int(x) for x in maze.cell_xy_to_rowcol(goal))
+    steps, frontier = {start: 0}, deque([start])
+    while frontier:
+        i, j = frontier.popleft()
+        for cell in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
+            if cell not in steps and maze.maze_map[cell[0]][cell[1]] != 1:
+                steps[cell] = steps[(i, j)] + 1
+                frontier.append(cell)
+    return steps
+
+
+def walk(o: np.ndarray, maze, steps: dict, noise: np.ndarray) -> np.ndarray:
+    """PointMaze: towards the centre of the neighbouring cell nearer the goal (the goal itself in its cell), damped."""
+    pos, vel, goal = o[0:2], o[2:4], o[-2:]
+    i, j = (int(x) for x in maze.cell_xy_to_rowcol(pos))
+    here = steps.get((i, j), 0)  # 0: in the goal's cell (or, rounding at a wall, outside the free cells)
+    near = [c for c in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)) if steps.get(c, here) < here]
+    target = maze.cell_rowcol_to_xy(np.array(near[0])) if near else goal
+    return np.clip(2 * (target - pos) - 0.5 * vel + noise, -1, 1)
+
+
 def row(obs: dict, *step) -> dict:
     """One row of an episode: the dict observation, then (reward, terminated, truncated, success) after a step."""
     values = dict(observation=obs["observation"], achieved_goal=obs["achieved_goal"], desired_goal=obs["desired_goal"])
     return values | dict(zip(FIELDS[3:], step))
 
 
-def trajectories(family: str, authors: bool, from_state) -> tuple[dict, dict]:
+def trajectories(family: str, authors: bool, from_state, authors_id: str | None = None) -> tuple[dict, dict]:
     """{name.seed.field: array} for every env of the family and every reset seed, and what ran them."""
     from importlib.metadata import version
 
@@ -124,6 +169,7 @@ def trajectories(family: str, authors: bool, from_state) -> tuple[dict, dict]:
         elif authors:
             import gymnasium_robotics  # noqa: F401
 
+            theirs = (authors_id, None) if authors_id else theirs
             task = authors_task(*theirs)
             env = task.env
         else:
@@ -142,9 +188,8 @@ def trajectories(family: str, authors: bool, from_state) -> tuple[dict, dict]:
                      for locations in (u.maze.unique_reset_locations, u.maze.unique_goal_locations)]
             meta.setdefault("maps", {})[name] = dict(maze_map=[[str(c) for c in r] for r in u.maze.maze_map],
                                                      reset_cells=cells[0], goal_cells=cells[1])
-        for seed in [*SEEDS, *(NEAR_GOAL_SEEDS if family == "maze" else [])]:
-            cell = None if seed in SEEDS else np.array(meta["maps"][name]["reset_cells"][seed % len(NEAR_GOAL_SEEDS)])
-            obs, _ = env.reset(seed=seed, options=None if cell is None else {"reset_cell": cell, "goal_cell": cell})
+        for seed in [*SEEDS, *(MORE_SEEDS if family != "panda" else [])]:
+            obs, _ = env.reset(seed=seed)
             key = f"{name}.{seed}"
             if family != "panda":
                 state = {k: np.copy(getattr(sim(u)[1], k)) for k in MJ_STATE}
@@ -152,9 +197,20 @@ def trajectories(family: str, authors: bool, from_state) -> tuple[dict, dict]:
                     state = {k: from_state[f"{key}.state_{k}"] for k in MJ_STATE}
                     obs = set_state(u, state, from_state[f"{key}.desired_goal"][0])
                 out.update({f"{key}.state_{k}": np.asarray(v, np.float64) for k, v in state.items()})
-            rng, rows = np.random.default_rng(100 + seed), [row(obs)]
-            for _ in range(env.spec.max_episode_steps):
-                a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+            rng, rows, actions = np.random.default_rng(100 + seed), [row(obs)], []
+            steps = cells_to_goal(u.maze, obs["desired_goal"]) if family == "maze" else None
+            for t in range(env.spec.max_episode_steps):
+                if from_state is not None:  # the other run's actions
+                    a = from_state[f"{key}.action"][t].astype(np.float32)
+                elif seed in MORE_SEEDS:
+                    o = np.concatenate((obs["observation"], obs["desired_goal"]))
+                    if family == "fetch":
+                        a = push(o, t, slice(0, 3), slice(3, 6), rng.normal(0, 0.1, 4)).astype(np.float32)
+                    else:
+                        a = walk(o, u.maze, steps, rng.normal(0, 0.1, 2)).astype(np.float32)
+                else:
+                    a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+                actions.append(a)
                 if task is not None:  # the authors' task env: their reward, terminated and info
                     _, r, terminated, truncated, info = task.step(a)
                     obs = env.last[0]
@@ -163,6 +219,7 @@ def trajectories(family: str, authors: bool, from_state) -> tuple[dict, dict]:
                 rows.append(row(obs, r, terminated, truncated, info.get("success", info.get("is_success"))))
             for field in FIELDS:
                 out[f"{key}.{field}"] = np.array([x[field] for x in rows if field in x], np.float64)
+            out[f"{key}.action"] = np.array(actions, np.float64)
     return out, meta
 
 
@@ -189,17 +246,18 @@ def compare(path_a: str, path_b: str) -> None:
     for tag, path, m in zip("ab", (path_a, path_b), meta):
         libs = ", ".join(f"{k} {v}" for k, v in m.items() if k not in ("envs", "maps"))
         print(f"{tag}: {os.path.basename(path)}: {', '.join(m['envs'].values())}; {libs}")
-    widths = (22, 13, 13, 10, 13, 9, 10, 18)
+    widths = (22, 13, 13, 10, 13, 9, 10, 22)
     header = ("field", "reset max|d|", "steps max|d|", "mean|d|", "rows differ", "episodes", "first row",
               "sum a / sum b")
     for name in meta[0]["envs"]:
-        seeds = [s for s in [*SEEDS, *NEAR_GOAL_SEEDS] if f"{name}.{s}.reward" in a.files]
+        seeds = [s for s in [*SEEDS, *MORE_SEEDS] if f"{name}.{s}.reward" in a.files]
         print(f"\n{name}: a {meta[0]['envs'][name]} against b {meta[1]['envs'][name]}, reset seeds "
               f"{seeds[0]}-{seeds[-1]}, {len(a[f'{name}.{seeds[0]}.reward'])} steps each")
         if "maps" in meta[0]:
             compare_maps(*(m["maps"][name] for m in meta))
         print("  " + header[0].ljust(widths[0]) + "".join(h.rjust(w) for h, w in zip(header[1:], widths[1:])))
-        for field in list(FIELDS) + [f"state_{k}" for k in MJ_STATE if f"{name}.{seeds[0]}.state_{k}" in a.files]:
+        states = [f"state_{k}" for k in MJ_STATE if f"{name}.{seeds[0]}.state_{k}" in a.files]
+        for field in [*FIELDS, "action", *states]:
             xa, xb = [[f[f"{name}.{s}.{field}"] for s in seeds] for f in (a, b)]
             if field.startswith("state_"):  # one row: the state after the reset
                 xa, xb = [[np.atleast_1d(x)[None] for x in xs] for xs in (xa, xb)]
@@ -210,6 +268,10 @@ def compare(path_a: str, path_b: str) -> None:
             else:
                 cells = summary(xa, xb, reset_row=field in FIELDS[:3] or field.startswith("state_"))
                 print("  " + field.ljust(widths[0]) + "".join(c.rjust(w) for c, w in zip(cells, widths[1:])))
+        first = [[next((str(i + 1) for i, x in enumerate(f[f"{name}.{s}.success"]) if x), "-") for s in seeds]
+                 for f in (a, b)]
+        print(f"  first success step per episode (seeds {seeds[0]}-{seeds[-1]}): a {' '.join(first[0])}; "
+              f"b {' '.join(first[1])}")
         k = a[f"{name}.{seeds[0]}.desired_goal"].shape[1]  # the gripper's, end effector's or point's position
         speed = [np.mean([np.linalg.norm(np.diff(f[f"{name}.{s}.observation"][:, :k], axis=0), axis=1).mean()
                           for s in seeds]) for f in (a, b)]
@@ -219,6 +281,11 @@ def compare(path_a: str, path_b: str) -> None:
         if at_reset.any():
             print("  observation entries that differ at the reset (index: max|d|): "
                   + ", ".join(f"{i}: {at_reset[i]:.2e}" for i in np.flatnonzero(at_reset)))
+        steps = np.max([np.abs(a[f"{name}.{s}.observation"][1:] - b[f"{name}.{s}.observation"][1:]).max(0)
+                        for s in seeds], 0)
+        top = np.argsort(-steps)[:4]
+        print("  observation entries that differ most over the steps (index: max|d|): "
+              + ", ".join(f"{i}: {steps[i]:.2e}" for i in top))
 
 
 def compare_maps(a: dict, b: dict) -> None:
@@ -242,6 +309,8 @@ if __name__ == "__main__":
     parser.add_argument("family", nargs="?", choices=sorted(ENVS), help="the envs to step")
     parser.add_argument("out", nargs="?", help="the .npz file to write")
     parser.add_argument("--authors", action="store_true", help="through the authors' task env (fetch, maze)")
+    parser.add_argument("--authors-id", help="with --authors, fetch: their task env on this id in place of "
+                        "FetchPush-v2 (FetchPush-v4 needs fetch_tasks.patch in their code and gymnasium-robotics 1.3+)")
     parser.add_argument("--from-state", help="a file whose reset states and goals replace each reset's")
     parser.add_argument("--compare", nargs=2, metavar=("A", "B"), help="compare two saved files")
     args = parser.parse_args()
@@ -251,8 +320,10 @@ if __name__ == "__main__":
         parser.error("give FAMILY and OUT, or --compare A B")
     elif args.family == "panda" and (args.authors or args.from_state):
         parser.error("panda runs through gym.make in either venv: --authors and --from-state are for fetch, maze")
+    elif args.authors_id and (args.family != "fetch" or not args.authors):
+        parser.error("--authors-id goes with fetch --authors")
     else:
         from_state = np.load(args.from_state) if args.from_state else None
-        out, meta = trajectories(args.family, args.authors, from_state)
+        out, meta = trajectories(args.family, args.authors, from_state, args.authors_id)
         np.savez(args.out, meta=np.array(json.dumps(meta)), **out)
         print(json.dumps(meta))

@@ -16,54 +16,15 @@ ours. The file holds the episodes, whether HER relabelled each, and the buffer's
 import os
 import pickle
 import sys
-from collections import deque
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # env_trajectories.py, beside this file
-from env_trajectories import AUTHORS_TASKS, authors_task  # noqa: E402
+from env_trajectories import AUTHORS_TASKS, authors_task, cells_to_goal, push, walk  # noqa: E402
 from rltrain.algos.her.HER import HER  # noqa: E402
 from rltrain.buffers.replay import ReplayBuffer  # noqa: E402
 
 EPISODES = {"PandaPush": 60, "FetchPush": 60, "PointMaze-Wall": 20, "PointMaze-S": 20}
-
-
-def push(o: np.ndarray, t: int, grip: slice, obj: slice, noise: np.ndarray) -> np.ndarray:
-    """Panda and Fetch: to the point 5 cm behind the object (Fetch: from 5 cm above it), then on towards the goal;
-    Fetch's fingers kept closed."""
-    hand, box, goal = o[grip], o[obj], o[-3:]
-    if len(noise) == 3:  # Panda, as the earlier replay check pushed: along the line object - goal in 3-D
-        behind = box + 0.05 * (box - goal) / (np.linalg.norm(box - goal) + 1e-9)
-        target = behind if np.linalg.norm(hand[:2] - behind[:2]) > 0.02 and t < 25 else goal
-        return np.clip(10 * (target - hand) + noise, -1, 1)
-    away = np.r_[box[:2] - goal[:2], 0] / (np.linalg.norm(box[:2] - goal[:2]) + 1e-9)
-    behind = box + 0.05 * away
-    gap = np.linalg.norm(hand[:2] - behind[:2])
-    target = behind + [0, 0, 0.05 * (gap > 0.04)] if gap > 0.02 and t < 25 else goal
-    return np.clip(np.r_[10 * (target - hand), -1] + noise, -1, 1)
-
-
-def cells_to_goal(maze, goal: np.ndarray) -> dict:
-    """Steps along free cells from every reachable cell to the goal's cell (breadth first)."""
-    start = tuple(int(x) for x in maze.cell_xy_to_rowcol(goal))
-    steps, frontier = {start: 0}, deque([start])
-    while frontier:
-        i, j = frontier.popleft()
-        for cell in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
-            if cell not in steps and maze.maze_map[cell[0]][cell[1]] != 1:
-                steps[cell] = steps[(i, j)] + 1
-                frontier.append(cell)
-    return steps
-
-
-def walk(o: np.ndarray, maze, steps: dict, noise: np.ndarray) -> np.ndarray:
-    """PointMaze: towards the centre of the neighbouring cell nearer the goal (the goal itself in its cell), damped."""
-    pos, vel, goal = o[0:2], o[2:4], o[-2:]
-    i, j = (int(x) for x in maze.cell_xy_to_rowcol(pos))
-    here = steps.get((i, j), 0)  # 0: in the goal's cell (or, rounding at a wall, outside the free cells)
-    near = [c for c in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)) if steps.get(c, here) < here]
-    target = maze.cell_rowcol_to_xy(np.array(near[0])) if near else goal
-    return np.clip(2 * (target - pos) - 0.5 * vel + noise, -1, 1)
 
 
 def action(name: str, o: np.ndarray, t: int, seed: int, rng, maze, steps) -> np.ndarray:

@@ -94,6 +94,11 @@ def compare(path: str) -> None:
               f"1 - done < 0 (the bootstrap term enters negated) in {(d > 1).sum()} rows ({(d > 1).mean():.1%})")
         print(f"  relabelled rows with reward 0: ours {int((ours['rew'][virtual] == 0).sum())}, the authors' "
               f"{int((theirs['rew'][virtual] == 0).sum())}; terminated in ours {int(term.sum())}")
+        for label, rows in (("terminates (1 - d = 0)", term == 1), ("does not (1 - d = 1)", term == 0)):
+            if rows.any():
+                factor = 1 - d[rows]
+                print(f"  where ours {label}: the authors' 1 - done in [{factor.min():.4f}, {factor.max():.4f}], "
+                      f"mean {factor.mean():.4f} ({rows.sum()} rows)")
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ from buffers import (  # noqa: E402
     Window,
     profile,
     sample_mixed,
+    update_priorities,
 )
 
 
@@ -483,17 +484,27 @@ def test_xi_fix_is_constant_and_n_hier_zero_while_empty():
 
 def test_xi_prioritized_eq4_with_clipping():
     buf = hier(xi_mode="prioritized", xi=0.5, xi_alpha=0.95, xi_min=0.1, xi_max=0.9)
-    assert buf.update_xi(td_ser_mean=1.0, td_hier_mean=3.0) == pytest.approx(0.739560, abs=1e-6)
-    assert buf.xi == pytest.approx(3 ** 0.95 / (3 ** 0.95 + 1))
+    assert buf.update_xi(td_ser_mean=1.0, td_hier_mean=3.0) == pytest.approx(0.739560, abs=1e-6)  # 2.8408 / 3.8408
+    assert buf.xi == pytest.approx(0.739560, abs=1e-6)
     buf.add(*rows(0, 1, OBS + GOAL, ACT))
     assert buf.n_hier(256) == 189  # int(0.7396 * 256 = 189.3)
     assert buf.update_xi(2.0, 2.0) == pytest.approx(0.5)
     assert buf.update_xi(1.0, 100.0) == 0.9  # 0.987 clipped
     assert buf.update_xi(1.0, 0.0) == 0.1  # 0 clipped
     assert buf.update_xi(0.0, 0.0) == 0.5  # 0/0 guarded
-    assert buf.update_xi(0.4, 0.1) == pytest.approx(0.1 ** 0.95 / (0.1 ** 0.95 + 0.4 ** 0.95))
+    assert buf.update_xi(0.4, 0.1) == pytest.approx(0.211939, abs=1e-6)  # 0.1123 / (0.1123 + 0.4175)
     flat = hier(xi_mode="prioritized", xi_alpha=0.0)  # footnote 11: alpha_p = 0 gives 0.5
     assert flat.update_xi(1.0, 50.0) == 0.5
+
+
+@pytest.mark.parametrize("alpha_p, td_ser, td_hier, xi", [
+    (0.5, 1.0, 4.0, 2 / 3),  # sqrt: 2 / (2 + 1)
+    (0.5, 16.0, 9.0, 3 / 7),  # 3 / (3 + 4)
+    (1.0, 0.6, 0.2, 0.25),  # alpha_p = 1: the plain share of the TD means, 0.2 / 0.8
+])
+def test_xi_prioritized_eq4_hand_computed_points(alpha_p, td_ser, td_hier, xi):
+    buf = hier(xi_mode="prioritized", xi_alpha=alpha_p, xi_min=0.0, xi_max=1.0)
+    assert buf.update_xi(td_ser_mean=td_ser, td_hier_mean=td_hier) == pytest.approx(xi)
 
 
 @pytest.mark.parametrize("kwargs, allowed", [
@@ -557,6 +568,73 @@ def test_sample_mixed_all_from_hier():
     b_hier.xi = 1.0
     batch, n_ser = sample_mixed(b_ser, b_hier, 32, np.random.default_rng(0), beta=0.4)
     assert n_ser == 0 and len(batch.idx) == 32 and np.all(batch.obs[:, 0] < 0)
+
+
+# ---------------------------------------------------------------- update_priorities (Alg. 1 lines 28-30)
+
+def routed_batch(n_ser, ser_idx, hier_idx):
+    """A batch laid out as sample_mixed lays it out: n_ser B_ser rows (their B_ser indices), then B_hier rows."""
+    idx = np.array([*ser_idx, *hier_idx], np.int64)
+    n = len(idx)
+    assert n_ser == len(ser_idx)
+    return Batch(np.zeros((n, 3), np.float32), np.zeros((n, 2), np.float32), np.zeros(n, np.float32),
+                 np.zeros((n, 3), np.float32), np.zeros(n, np.float32), np.ones(n, np.float32), idx)
+
+
+def per_and_hier(alpha_p=0.5, xi_max=1.0):
+    b_ser = PrioritizedReplayBuffer(16, 3, 2, alpha=0.5, eps=1e-12)
+    b_ser.add(*rows(0, 10))  # every leaf at the max priority 1.0
+    b_hier = hier(3, 2, xi_mode="prioritized", xi=0.25, xi_alpha=alpha_p, xi_min=0.0, xi_max=xi_max)
+    b_hier.add(*rows(-20, 4))
+    return b_ser, b_hier
+
+
+def test_update_priorities_gives_each_part_its_own_td():
+    """Six B_ser rows (indices 4..9 of B_ser), then two B_hier rows (indices 0 and 1 of B_hier). PER re-prioritises
+    the six B_ser rows with their own |TD| and nothing else; Eq. 4 takes mean |TD| 1.0 for B_ser and 4.0 for B_hier:
+    xi = 4^0.5 / (4^0.5 + 1^0.5) = 2/3 (swapped: 1/3)."""
+    b_ser, b_hier = per_and_hier()
+    batch = routed_batch(6, [4, 5, 6, 7, 8, 9], [0, 1])
+    td_abs = np.array([0.25, 1.0, 2.25, 0.25, 1.0, 1.25, 3.0, 5.0])  # B_ser mean 1.0; B_hier mean 4.0
+    update_priorities(b_ser, b_hier, batch, 6, td_abs)
+    np.testing.assert_allclose(b_ser.tree[np.arange(4, 10)], [0.5, 1.0, 1.5, 0.5, 1.0, np.sqrt(1.25)])  # |TD|^0.5
+    np.testing.assert_array_equal(b_ser.tree[np.arange(4)], 1.0)  # B_ser rows 0-3 (the B_hier rows' indices) kept
+    assert b_ser.tree.total() == pytest.approx(4 + 0.5 + 1.0 + 1.5 + 0.5 + 1.0 + np.sqrt(1.25))
+    assert b_hier.xi == pytest.approx(2 / 3)
+
+
+def test_update_priorities_without_b_ser_rows():
+    """xi = 1 draws the whole batch from B_hier: B_ser's mean |TD| counts as 0, so Eq. 4 gives 1, clipped to
+    xi_max; PER has no row to re-prioritise."""
+    b_ser, b_hier = per_and_hier(xi_max=0.9)
+    before = b_ser.tree.tree.copy()
+    update_priorities(b_ser, b_hier, routed_batch(0, [], [0, 1, 2]), 0, np.array([3.0, 5.0, 1.0]))
+    assert b_hier.xi == 0.9
+    np.testing.assert_array_equal(b_ser.tree.tree, before)
+
+
+def test_update_priorities_without_b_hier_rows():
+    """B_hier empty (or no HiER): every row is a B_ser row; xi keeps its value."""
+    b_ser, b_hier = per_and_hier()
+    update_priorities(b_ser, b_hier, routed_batch(3, [0, 1, 2], []), 3, np.array([4.0, 9.0, 0.0]))
+    np.testing.assert_allclose(b_ser.tree[np.arange(3)], [2.0, 3.0, 1e-6])
+    assert b_hier.xi == 0.25
+    update_priorities(b_ser, None, routed_batch(2, [3, 4], []), 2, np.array([16.0, 0.25]))
+    np.testing.assert_allclose(b_ser.tree[np.arange(3, 5)], [4.0, 0.5])
+
+
+def test_update_priorities_after_sample_mixed():
+    """The layout sample_mixed returns is the one update_priorities reads: a B_ser row's TD reaches its B_ser leaf."""
+    b_ser, b_hier = per_and_hier()
+    batch, n_ser = sample_mixed(b_ser, b_hier, 8, np.random.default_rng(0), beta=0.4)
+    assert n_ser == 6
+    td_abs = np.where(np.arange(8) < n_ser, batch.obs[:, 0] + 1.0, 100.0)  # B_ser row i: |TD| = i + 1
+    update_priorities(b_ser, b_hier, batch, n_ser, td_abs)
+    drawn = np.unique(batch.idx[:n_ser])
+    np.testing.assert_allclose(b_ser.tree[drawn], np.sqrt(drawn + 1.0))
+    np.testing.assert_array_equal(b_ser.tree[np.setdiff1d(np.arange(10), drawn)], 1.0)
+    ser_mean = float(np.mean(batch.obs[:n_ser, 0] + 1.0))
+    assert b_hier.xi == pytest.approx(10.0 / (10.0 + np.sqrt(ser_mean)))  # Eq. 4 with B_hier's mean |TD| 100
 
 
 # ---------------------------------------------------------------- checkpoints

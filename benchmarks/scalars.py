@@ -26,18 +26,26 @@ AUTHORS = {"hier/lambda": "lambda", "hier/buffer_size": "hier_buffer_size",
 SUCCESS_WINDOW = 10  # training episodes in the success rate (the authors' logger.rollout.stats_window_size)
 
 
-def events(event_files):
-    """{tag: {step: value}} of every scalar in ``event_files``; where files overlap (a resumed run), the later wins."""
+def scalar_events(path):
+    """{tag: [(step, value), ...]} of every scalar under ``path``, an events file or a folder (all its events files),
+    as TensorBoard reads them: where a writer restarted with a purge step (a resumed run of ours), the steps it logs
+    again replace the old ones."""
     from tensorboard.backend.event_processing import event_accumulator  # only here: run.py imports this module
 
+    acc = event_accumulator.EventAccumulator(path, size_guidance={"scalars": 0})  # 0: every point
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        acc.Reload()
+    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+
+
+def events(paths):
+    """{tag: {step: value}} of every scalar under ``paths`` (each read by scalar_events); where they overlap (the
+    starts of a resumed run of the authors' code), the later path wins."""
     out = {}
-    for path in sorted(event_files, key=os.path.getmtime):
-        acc = event_accumulator.EventAccumulator(path, size_guidance={"scalars": 0})
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            acc.Reload()
-        for tag in acc.Tags()["scalars"]:
-            out.setdefault(tag, {}).update({e.step: e.value for e in acc.Scalars(tag)})
+    for path in sorted(paths, key=os.path.getmtime):
+        for tag, points in scalar_events(path).items():
+            out.setdefault(tag, {}).update(points)
     return out
 
 
@@ -52,7 +60,7 @@ def table(steps, tags, names, offset=0):
 def ours(run_dir):
     """scalars.csv's rows for a run folder of our scripts (eval.csv and events.out.tfevents.*)."""
     steps = pd.read_csv(os.path.join(run_dir, "eval.csv")).global_step.to_numpy()
-    tags = events(glob.glob(os.path.join(run_dir, "events.out.tfevents.*")))
+    tags = events([run_dir])  # the folder, as TensorBoard reads it: a resume's purge applied
     rows = table(steps, tags, OURS)
     success = pd.Series(tags.get("charts/success_rate", {}), dtype=float).sort_index()
     rows["train_success_rate"] = [success[success.index <= s].tail(SUCCESS_WINDOW).mean() for s in steps]

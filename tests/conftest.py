@@ -75,6 +75,12 @@ time.sleep(120)
 """
 
 
+def tb_events(run_dir):
+    """{tag: [(step, value), ...]} of a run folder's TensorBoard scalars, read as TensorBoard reads them
+    (benchmarks/scalars.py, the project's one reader of events)."""
+    return load_benchmark("scalars").scalar_events(str(run_dir))
+
+
 def read_eval(run_dir):
     with open(os.path.join(run_dir, "eval.csv")) as f:
         return list(csv.reader(f))

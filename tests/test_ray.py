@@ -203,6 +203,28 @@ def test_ctrl_c_cancels_the_ray_tasks_whose_scripts_checkpoint(head, tmp_path):
     assert "3 runs: 1 to run, 2 to resume, 0 finished" in dry.stdout
 
 
+FAILS = """import os, sys
+open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "tries"), "a").write("1\\n")  # one line per start
+print("something broke", flush=True)
+sys.exit(3)
+"""
+
+
+@pytest.mark.slow
+def test_a_run_that_exits_non_zero_is_not_retried(head, tmp_path):
+    """Ray retries a run whose worker or node died, not one whose script failed (docs/cluster.md): it runs once and
+    is listed as failed with its exit code and log tail, as locally."""
+    (tmp_path / "fails.py").write_text(FAILS)
+    argv = ["--scripts", "fails.py", "--script-dir", str(tmp_path), "--env-ids", "E-v0", "--configs", "Baseline",
+            "--seeds", "1", "--total-timesteps", "100", "--results", str(tmp_path / "res"), "--ray-retries", "2"]
+    proc = head.runner(*argv)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 1, out + err
+    assert (tmp_path / "tries").read_text() == "1\n"
+    assert "0 finished, 1 failed" in out
+    assert "FAILED fails__E-v0__baseline__s1: exit code 3; last lines of" in out and "something broke" in out
+
+
 def test_probe_is_looked_for_on_the_node(tmp_path):
     probe = (str(tmp_path / ".ray-probe-x"), "abc")
     assert not run.probe_visible(probe)  # not written

@@ -213,10 +213,13 @@ def test_cli_overrides_the_preset_and_orders_seed_major(tmp_path):
     assert all(r.command[r.command.index("--total-timesteps") + 1] == "5000" for r in runs)
 
 
-def test_extra_may_not_set_runner_flags(tmp_path):
+def test_extra_may_not_set_runner_flags(tmp_path, capsys):
     for extra in ["--seed 3", "--runs-dir x", "--no-her", "--total-timesteps=10", "--resume x"]:
-        with pytest.raises(SystemExit):
+        with pytest.raises(SystemExit) as exited:
             run.main(["--preset", "smoke", "--results", str(tmp_path), "--dry-run", "--extra", extra])
+        assert exited.value.code == 2  # argparse's usage error
+        flag = extra.split()[0].split("=")[0]
+        assert f"error: --extra may not set {flag}: the label, the runner or its own flag sets it" in capsys.readouterr().err
 
 
 def test_print_commands_parse_back_to_the_argv(tmp_path, capsys):
@@ -431,9 +434,12 @@ def test_exit_zero_without_summary_is_a_failure(tmp_path, capsys):
     assert run.main(one_run(tmp_path, "nosummary.py")) == 1 and "no summary.json" in capsys.readouterr().out
 
 
-def test_missing_script_is_an_error(tmp_path):
-    with pytest.raises(SystemExit):
+def test_missing_script_is_an_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exited:
         run.main(one_run(tmp_path, "nope.py"))
+    assert exited.value.code == 2
+    assert f"error: missing script(s): {tmp_path / 'nope.py'}" in capsys.readouterr().err
+    assert not (tmp_path / "res").exists()  # refused before anything ran
 
 
 def test_ctrl_c_terminates_children_which_checkpoint(tmp_path):

@@ -1,6 +1,7 @@
 """One owner per run folder: a new run refuses a folder that holds a run; a running process holds an OS lock on its
 folder (run.lock), so a second start or resume is refused at once and touches nothing; the OS frees the lock when
 the process dies, SIGKILL included; benchmarks/run.py skips a run that is running elsewhere."""
+import dataclasses
 import fcntl
 import json
 import os
@@ -9,7 +10,9 @@ import sys
 import time
 
 import pytest
-from conftest import TINY, load_benchmark, read_eval, run_script, start_script
+import torch
+import tyro
+from conftest import AGENTS, ROOT, TINY, load_agent, load_benchmark, read_eval, run_script, start_script
 
 run = load_benchmark("run")
 
@@ -90,16 +93,40 @@ def test_default_run_names_never_collide(tmp_path):
     assert len(notes) == 1
 
 
+def fake_checkpoint(agent, run_dir):
+    """A checkpoint.pt of a TINY PandaPush run, as far as a resume reads it before it takes the run folder's lock: its
+    configuration and step."""
+    module = load_agent(agent)
+    args = tyro.cli(module.Args, args=TINY + ["--env-id", "PandaPush-v3"])
+    path = os.path.join(run_dir, "checkpoint.pt")
+    torch.save({"args": {**dataclasses.asdict(args), "algo": module.ALGO}, "global_step": 100}, path)
+    return path
+
+
 @pytest.mark.slow
-def test_a_locked_run_folder_is_refused_and_left_untouched(agent, tmp_path):
+@pytest.mark.parametrize("how", ["start", "resume"])
+def test_a_locked_run_folder_is_refused_and_left_untouched(agent, how, tmp_path):
+    """A new start into a folder another process holds, or a --resume of the run it holds: refused, nothing touched."""
     run_dir = tmp_path / "run"
     with hold_lock(run_dir):
         (run_dir / "eval.csv").write_text("global_step,success_rate,mean_return,mean_length\n")
+        flags = ["--resume", fake_checkpoint(agent, run_dir)] if how == "resume" else TINY + ["--env-id", "PandaPush-v3"]
         before = snapshot(run_dir)
-        proc, _ = run_script(agent, TINY + ["--env-id", "PandaPush-v3"], tmp_path)
+        proc, _ = run_script(agent, flags, tmp_path)
         assert proc.returncode == 1, proc.stderr[-2000:]
-        assert f"error: the run folder {str(run_dir)!r} is in use by pid {os.getpid()}" in proc.stderr
+        assert f"error: the run folder {str(run_dir)!r} is in use by pid {os.getpid()}; left untouched" in proc.stderr
         assert snapshot(run_dir) == before
+
+
+def machinery(script):
+    text = open(os.path.join(ROOT, script)).read()
+    return text[text.index("# TRY NOT TO MODIFY: the run machinery"):]
+
+
+def test_the_run_machinery_is_the_same_in_the_three_scripts():
+    """Resume, the run folder and its lock, logs, checkpoints and signals: one text, so a test of one script's
+    machinery (tests/test_resume.py's signal and crash tests) holds for the three."""
+    assert len(AGENTS) == 3 and len({machinery(script) for script in AGENTS}) == 1
 
 
 @pytest.mark.slow

@@ -32,6 +32,25 @@ def test_ours_reads_each_evaluation_step_and_a_window_of_ten_training_episodes(t
     assert rows.train_success_rate.tolist() == [0.2, 0.2]  # the last 10 episodes: eight failures, two successes
 
 
+def test_a_resumed_run_is_read_as_tensorboard_reads_it(tmp_path):
+    """A resume's writer purges the steps from its checkpoint on: the crashed start's later points go, also those the
+    resumed run does not log again (it may log less often: --log-freq may change on --resume)."""
+    first = SummaryWriter(str(tmp_path))
+    for step in range(10, 101, 10):
+        first.add_scalar("hier/lambda", -step, step)
+    first.close()
+    resumed = SummaryWriter(str(tmp_path), purge_step=61)  # its file's name (time, counter) sorts after the first's
+    for step in (80, 100):
+        resumed.add_scalar("hier/lambda", step, step)
+    resumed.close()
+    assert scalars.scalar_events(str(tmp_path))["hier/lambda"] == [(s, -s) for s in range(10, 61, 10)] + [(80, 80),
+                                                                                                      (100, 100)]
+    (tmp_path / "eval.csv").write_text("global_step,success_rate,mean_return,mean_length\n60,0,-50,50\n70,0,-50,50\n"
+                                       "80,0,-50,50\n")
+    assert scalars.ours(str(tmp_path))["lambda"].tolist()[:1] == [-60.0]
+    assert scalars.ours(str(tmp_path))["lambda"].isna().tolist() == [False, True, False]  # 70: purged, not logged again
+
+
 def test_authors_read_at_their_t_one_step_before(tmp_path):
     (tmp_path / "eval.csv").write_text(EVAL)
     starts = [str(tmp_path / "logs" / str(i)) for i in (0, 1)]  # a resumed run logs each start to its own folder

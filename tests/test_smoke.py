@@ -1,10 +1,14 @@
-"""Smoke tests: the real scripts on the real envs of each family, with tiny budgets, as subprocesses."""
+"""Smoke tests: the real scripts on the real envs of each family, with tiny budgets, as subprocesses. A flag's test
+shows an effect of the flag (a logged scalar, a buffer count, an optimizer's steps), not only that the run ended."""
 import json
+import math
 import os
 import re
 
+import numpy as np
 import pytest
-from conftest import TINY, read_eval, run_script
+import torch
+from conftest import TINY, read_eval, run_script, tb_events
 
 pytestmark = pytest.mark.slow  # real scripts on real envs, seconds to minutes each
 
@@ -15,11 +19,7 @@ TB_TAGS = ["eval/success_rate", "eval/mean_return", "charts/episodic_return", "c
 
 
 def tb_tags(run_dir):
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    acc = EventAccumulator(run_dir)
-    acc.Reload()
-    return set(acc.Tags()["scalars"])
+    return set(tb_events(run_dir))
 
 
 @pytest.mark.parametrize("env_id", FAMILIES)
@@ -62,22 +62,139 @@ def test_every_ise_mode_with_her_per_hier(agent, env_id, ise, tmp_path):
     assert set(TB_TAGS) <= tb_tags(run_dir)
 
 
-@pytest.mark.parametrize("flags", [
-    ["--no-her"],
-    ["--her-strategy", "future", "--her-k", "2"],
-    ["--her-strategy", "episode"],
-    ["--hier", "--hier-lambda-mode", "fix", "--hier-lambda-fix", "-45"],
-    ["--hier", "--hier-lambda-mode", "ama", "--hier-ama-w", "2"],
-    ["--hier", "--hier-lambda-profile", "sqrt", "--hier-xi-mode", "prioritized"],
-    ["--hier", "--no-her", "--per", "--hier-xi-mode", "fix", "--hier-xi", "0.25"],
-    ["--no-her-only-truncated", "--her-min-move", "0"],  # the authors' HER filters off
-    ["--hier", "--no-hier-include-eval", "--per", "--per-beta-z-sat", "1.0"],
-    ["--hier", "--per", "--bf16"],
-])
-def test_component_flags(agent, flags, tmp_path):
-    proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", *flags], tmp_path)
+def checkpoint(run_dir):
+    return torch.load(os.path.join(run_dir, "checkpoint.pt"), weights_only=True)
+
+
+def stored_steps(ckpt):
+    """The real transitions in B_ser at a checkpoint: every step of the episodes that had ended."""
+    return ckpt["global_step"] - ckpt["parts"]["episode"]["n"]
+
+
+def episodes(run_dir, until=None):
+    """(end step, length, return) of each training episode that ended by step ``until``, from TensorBoard."""
+    tb = tb_events(run_dir)
+    returns = dict(tb["charts/episodic_return"])
+    return [(step, int(n), returns[step]) for step, n in tb["charts/episodic_length"] if until is None or step <= until]
+
+
+def logged(run_dir, tag):
+    return [value for _, value in tb_events(run_dir)[tag]]
+
+
+def no_virtual_rows(run_dir, ckpt):  # --no-her: B_ser holds the real transitions alone
+    lengths = [n for _, n, _ in episodes(run_dir, ckpt["global_step"])]
+    assert ckpt["parts"]["b_ser"]["size"] == stored_steps(ckpt) == sum(lengths)
+
+
+def two_per_truncated_step(run_dir, ckpt):  # --her-min-move 0: k = 2 virtual rows per step of every truncated episode
+    truncated = sum(n for _, n, _ in episodes(run_dir, ckpt["global_step"]) if n == 50)
+    assert ckpt["parts"]["b_ser"]["size"] == stored_steps(ckpt) + 2 * truncated
+
+
+def four_per_step(run_dir, ckpt):  # no HER filter: k = 4 virtual rows per real one
+    assert ckpt["parts"]["b_ser"]["size"] == 5 * stored_steps(ckpt)
+
+
+def lambda_fix(run_dir, ckpt):
+    assert set(logged(run_dir, "hier/lambda")) == {-45.0}
+
+
+def lambda_ama_w2(run_dir, ckpt):  # Eq. 3 with w = 2: lambda_0 (-50), then M + the mean of two consecutive returns
+    R = [r for _, _, r in episodes(run_dir)]
+    ama = {min(-10.0, 10.0 + (a + b) / 2) for a, b in zip(R, R[1:])}
+    lams = set(logged(run_dir, "hier/lambda"))
+    assert lams <= ama | {-50.0} and lams & ama, (lams, ama)
+
+
+def lambda_sqrt_xi_prioritized(run_dir, ckpt):  # Eq. 2, sqrt profile from -1000, at the last store_episode's step
+    ends = [step for step, _, _ in episodes(run_dir)] + [150, 300]  # the training and the evaluation episodes
+    for step, lam in tb_events(run_dir)["hier/lambda"]:
+        last = max(e for e in ends if e <= step)
+        assert lam == pytest.approx(-1000 + 990 * math.sqrt(min(1.0, last / 240)), rel=1e-6), step
+    xi = logged(run_dir, "hier/xi")
+    assert all(0.1 <= x <= 0.9 for x in xi) and 0.5 not in xi  # Eq. 4 has moved it from Z_xi = 0.5 at every log
+
+
+def xi_fix_with_per(run_dir, ckpt):  # PER would make xi prioritized; --hier-xi-mode fix keeps 0.25 while B_hier fills
+    assert set(logged(run_dir, "hier/xi")) == {0.25} and ckpt["parts"]["b_hier"]["xi"] == 0.25
+    assert logged(run_dir, "hier/buffer_size")[-1] > 0
+
+
+def beta_z_sat_1_no_eval_in_b_hier(run_dir, ckpt):  # beta: 0.4 -> 1 over the whole budget; eval episodes not offered
+    assert [(s, round(b, 6)) for s, b in tb_events(run_dir)["per/beta"]] == [(100, 0.6), (200, 0.8), (300, 1.0)]
+    assert ckpt["parts"]["b_hier"]["offered"] == len(episodes(run_dir, ckpt["global_step"]))
+
+
+@pytest.mark.parametrize("flags, effect", [
+    (["--no-her"], no_virtual_rows),
+    (["--her-k", "2", "--her-min-move", "0"], two_per_truncated_step),
+    (["--hier", "--hier-lambda-mode", "fix", "--hier-lambda-fix", "-45"], lambda_fix),
+    (["--hier", "--hier-lambda-mode", "ama", "--hier-ama-w", "2"], lambda_ama_w2),
+    (["--hier", "--hier-lambda-profile", "sqrt", "--hier-lambda-start=-1000", "--hier-xi-mode", "prioritized"],
+     lambda_sqrt_xi_prioritized),
+    (["--hier", "--no-her", "--per", "--hier-xi-mode", "fix", "--hier-xi", "0.25", "--hier-lambda-mode", "fix",
+      "--hier-lambda-fix=-1000"], xi_fix_with_per),
+    (["--no-her-only-truncated", "--her-min-move", "0"], four_per_step),  # the authors' HER filters off
+    (["--hier", "--no-hier-include-eval", "--per", "--per-beta-z-sat", "1.0"], beta_z_sat_1_no_eval_in_b_hier),
+], ids=lambda x: " ".join(x) if isinstance(x, list) else "")
+def test_component_flags(agent, flags, effect, tmp_path):
+    """Each flag changes what runs: a buffer count of the last checkpoint, or a logged schedule."""
+    proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", "--checkpoint-freq", "100", *flags], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert len(read_eval(run_dir)) == 3
+    effect(run_dir, checkpoint(run_dir))
+
+
+def her_goal_steps(run_dir, k):
+    """(t, s, T) for each virtual row of B_ser (every episode relabelled: its T real rows, then k virtual rows per
+    step t): s is the step whose next achieved goal became the row's goal. PandaReach: the achieved goal is the end
+    effector's position, the first 3 entries of the observation."""
+    ckpt = checkpoint(run_dir)
+    b_ser, pos, found = ckpt["parts"]["b_ser"], 0, []
+    obs, next_obs = b_ser["obs"].numpy(), b_ser["next_obs"].numpy()
+    obs_dim = obs.shape[1] - 3  # the observation; the goal is 3-D
+    for _, T, _ in episodes(run_dir, ckpt["global_step"]):
+        achieved = next_obs[pos : pos + T, :3]
+        virtual = obs[pos + T : pos + T + k * T]
+        assert (virtual[:, :obs_dim] == np.repeat(obs[pos : pos + T, :obs_dim], k, 0)).all()  # step t, k times
+        for row, goal in enumerate(virtual[:, obs_dim:]):
+            [s] = np.flatnonzero((achieved == goal).all(1))
+            found.append((row // k, s, T))
+        pos += (1 + k) * T
+    assert pos == b_ser["size"] and found
+    return found
+
+
+@pytest.mark.parametrize("strategy", ["final", "future", "episode"])
+def test_her_strategy_picks_the_goals(agent, strategy, tmp_path):
+    """--her-strategy reaches B_ser: final relabels with the last step's achieved goal, future with one of step t or
+    later (not always the last), episode with one of any step (earlier ones too)."""
+    flags = ["--env-id", "PandaReach-v3", "--her-strategy", strategy, "--her-k", "2", "--no-her-only-truncated",
+             "--her-min-move", "0", "--checkpoint-freq", "100"]
+    proc, run_dir = run_script(agent, TINY + flags, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    found = her_goal_steps(run_dir, 2)
+    last = [s == T - 1 for _, s, T in found]
+    if strategy == "final":
+        assert all(last)
+    elif strategy == "future":
+        assert all(s >= t for t, s, _ in found) and not all(last)
+    else:
+        assert any(s < t for t, s, _ in found)
+
+
+def test_bf16_changes_the_updates(agent, tmp_path):
+    """--bf16 (with HiER and PER): the same seed trains with other losses than fp32 from the first update on."""
+    first = []
+    for flags in (["--bf16"], []):
+        proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", "--hier", "--per", *flags], tmp_path,
+                                   run_name=f"r{len(flags)}")
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        first.append(tb_events(run_dir)["losses/qf_loss"][0])
+    (step_bf16, loss_bf16), (step_fp32, loss_fp32) = first
+    assert step_bf16 == step_fp32 == 100 and loss_bf16 != loss_fp32
+    assert loss_bf16 == pytest.approx(loss_fp32, rel=0.1)  # bf16 rounding, not another run
 
 
 def test_same_seed_same_eval_csv(agent, tmp_path):
@@ -99,24 +216,61 @@ def test_same_seed_same_eval_csv(agent, tmp_path):
     assert not all(torch.equal(weights[0][k], weights[2][k]) for k in weights[0])
 
 
-AGENT_FLAGS = {"sac_hier.py": [["--autotune"], ["--alpha", "0.2"]],
-               "td3_hier.py": [["--policy-frequency", "3", "--policy-noise", "0.1", "--noise-clip", "0.3"]],
-               "ddpg_hier.py": [["--exploration-noise", "0.3"]]}
+def actor_and_critic_steps(ckpt):
+    state = ckpt["agent"]
+    return [int(state[k]["state"][0]["step"]) for k in ("actor_optimizer", "q_optimizer")]
+
+
+def alpha_tuned(run_dir, ckpt):  # --autotune: alpha = exp(log alpha) from 1, one Adam step (lr 1e-3) per update
+    alphas = logged(run_dir, "losses/alpha")
+    assert len(set(alphas)) == len(alphas) and abs(alphas[0] - 1) <= 0.03  # 25 updates by the first log
+    assert int(ckpt["agent"]["a_optimizer"]["state"][0]["step"]) == ckpt["stats"]["n_updates"] > 0
+
+
+def alpha_fixed(run_dir, ckpt):
+    assert logged(run_dir, "losses/alpha") == pytest.approx([0.2] * 3) and ckpt["agent"]["a_optimizer"]["state"] == {}
+
+
+def delayed_policy(run_dir, ckpt):  # --policy-frequency 3: the actor steps at updates 0, 3, 6, ...
+    n = ckpt["stats"]["n_updates"]
+    assert actor_and_critic_steps(ckpt) == [math.ceil(n / 3), n] and n > 0
+    saved = json.load(open(os.path.join(run_dir, "args.json")))
+    assert (saved["policy_noise"], saved["noise_clip"]) == (0.1, 0.3)
+
+
+AGENT_FLAGS = {"sac_hier.py": [(["--autotune"], alpha_tuned), (["--alpha", "0.2"], alpha_fixed)],
+               "td3_hier.py": [(["--policy-frequency", "3", "--policy-noise", "0.1", "--noise-clip", "0.3"],
+                                delayed_policy)],
+               "ddpg_hier.py": []}  # --exploration-noise: test_exploration_noise_is_added_to_the_policy_action
 
 
 def test_agent_specific_flags(agent, tmp_path):
-    for i, flags in enumerate(AGENT_FLAGS[agent]):
-        proc, run_dir = run_script(agent, TINY + ["--env-id", "PandaPush-v3", *flags], tmp_path, run_name=f"r{i}")
+    if not AGENT_FLAGS[agent]:
+        pytest.skip("tested below")
+    for i, (flags, effect) in enumerate(AGENT_FLAGS[agent]):
+        args = TINY + ["--env-id", "PandaPush-v3", "--checkpoint-freq", "100", *flags]
+        proc, run_dir = run_script(agent, args, tmp_path, run_name=f"r{i}")
         assert proc.returncode == 0, proc.stderr[-3000:]
         assert len(read_eval(run_dir)) == 3
+        effect(run_dir, checkpoint(run_dir))
+
+
+@pytest.mark.parametrize("script", ["td3_hier.py", "ddpg_hier.py"])
+def test_exploration_noise_is_added_to_the_policy_action(script, tmp_path):
+    """--exploration-noise 0.3 against 0: the same seed, so the same random steps (B_ser rows 0-99, without HER) and
+    the same actor at step 101, whose action (row 100) differs by the noise alone."""
+    acts = []
+    for noise in ("0.3", "0"):
+        args = TINY + ["--env-id", "PandaPush-v3", "--no-her", "--checkpoint-freq", "100", "--exploration-noise", noise]
+        proc, run_dir = run_script(script, args, tmp_path, run_name=f"noise{noise}")
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        acts.append(checkpoint(run_dir)["parts"]["b_ser"]["act"].numpy())
+    assert (acts[0][:100] == acts[1][:100]).all()
+    assert 0 < np.abs(acts[0][100] - acts[1][100]).max() <= 1.5  # 0.3 x a normal draw, clipped to the bounds
 
 
 def tb_scalars(run_dir, tag):
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    acc = EventAccumulator(run_dir, size_guidance={"scalars": 0})
-    acc.Reload()
-    return [e.value for e in acc.Scalars(tag)]
+    return [value for _, value in tb_events(run_dir)[tag]]
 
 
 def test_evaluation_never_sees_c_below_1(agent, tmp_path):

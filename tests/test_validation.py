@@ -37,13 +37,33 @@ def normalise(text):
     return " ".join(re.sub(r"[│╭╮╰╯─]", " ", text).split())
 
 
-def args_error(agent, argv, capsys):
-    """The message with which parsing argv into the script's Args exits, or None when Args accepts it."""
+# tyro's own refusals (a choice, a type, an unknown flag) exit with 2; the scripts' checks print `error: ...` and exit
+# with 1 (docs/input-checks.md)
+TYRO = ("invalid choice", "Unrecognized options", "Error parsing")
+
+
+def promised_code(message):
+    return 2 if message.startswith(TYRO) else 1
+
+
+def exit_code(e):
+    """The process exit status of a SystemExit: sys.exit("text") exits 1."""
+    return 1 if isinstance(e.code, str) else e.code
+
+
+def args_refusal(agent, argv, capsys):
+    """(exit status, message) with which parsing argv into the script's Args exits, or None when Args accepts it."""
     try:
         tyro.cli(load_agent(agent).Args, args=argv)
     except SystemExit as e:
-        return normalise(f"{e.code if isinstance(e.code, str) else ''} {capsys.readouterr().err}")
+        return exit_code(e), normalise(f"{e.code if isinstance(e.code, str) else ''} {capsys.readouterr().err}")
     return None
+
+
+def args_error(agent, argv, capsys):
+    """The message with which parsing argv into the script's Args exits, or None when Args accepts it."""
+    refusal = args_refusal(agent, argv, capsys)
+    return refusal and refusal[1]
 
 
 def skip_if_installed(argv):
@@ -59,20 +79,31 @@ def test_readme_table_is_complete():
 @pytest.mark.parametrize("argv,message", ROWS, ids=IDS)
 def test_args_refuse_bad_input(agent, argv, message, capsys):
     skip_if_installed(argv)
-    err = args_error(agent, argv, capsys)
-    if err is None:
+    refusal = args_refusal(agent, argv, capsys)
+    if refusal is None:
         pytest.skip("checked once the env and the components are built: test_script_refuses_bad_input")
-    assert normalise(message) in err
+    assert refusal[0] == promised_code(message), refusal
+    assert normalise(message) in refusal[1]
+
+
+def error_lines(text):
+    """The `error: ...` lines of the scripts' own refusals."""
+    return [normalise(line) for line in text.splitlines() if line.startswith("error: ")]
 
 
 def test_agent_flags(agent, capsys):
     for argv, message in AGENT_ROWS[agent]:
-        assert normalise(message) in (args_error(agent, argv, capsys) or "")
+        try:
+            tyro.cli(load_agent(agent).Args, args=argv)
+        except SystemExit as e:
+            assert exit_code(e) == 1 and any(normalise(message) in line for line in error_lines(e.code)), e.code
+        else:
+            raise AssertionError(f"{agent} accepted {argv}")
 
 
 def test_eval_only_needs_resume(agent, capsys):
-    err = args_error(agent, ["--eval-only", "--eval-episodes", "3"], capsys)
-    assert normalise("error: --eval-only needs --resume <checkpoint.pt>") in (err or "")
+    code, err = args_refusal(agent, ["--eval-only", "--eval-episodes", "3"], capsys)
+    assert code == 1 and normalise("error: --eval-only needs --resume <checkpoint.pt>") in err
 
 
 @pytest.mark.slow
@@ -82,6 +113,6 @@ def test_script_refuses_bad_input(agent, argv, message, tmp_path, capsys):
     if args_error(agent, argv, capsys) is not None:
         pytest.skip("Args refuses it: test_args_refuse_bad_input")
     proc, run_dir = run_script(agent, argv, tmp_path, timeout=120)
-    assert proc.returncode != 0
-    assert normalise(message) in normalise(proc.stderr), proc.stderr[-2000:]
+    assert proc.returncode == 1, proc.stderr[-2000:]  # the env's and the components' checks are the script's own
+    assert any(normalise(message) in line for line in error_lines(proc.stderr)), proc.stderr[-2000:]
     assert not os.path.exists(os.path.join(run_dir, "eval.csv"))  # nothing was trained

@@ -188,12 +188,18 @@ def run_flags(command):
     return flags
 
 
+def cpu_info(path="/proc/cpuinfo"):
+    """The fields of the first processor in /proc/cpuinfo (``model name``, ``cpu MHz``, ``flags``, ...); {} where
+    there is no such file (not Linux). The one reader of it: throughput.py's machine() takes it from here."""
+    with contextlib.suppress(OSError), open(path) as f:
+        return dict(re.findall(r"^(.+?)\s*: (.*)$", f.read().split("\n\n")[0], re.M))
+    return {}
+
+
 def machine(python):
     """This machine's CPU model and usable cores, and the versions of PACKAGES in the run's interpreter ``python``:
     a seed repeats its run bit for bit only where these are the same."""
-    cpu = platform.processor() or platform.machine()
-    with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
-        cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+    cpu = cpu_info().get("model name") or platform.processor() or platform.machine()
     code = "import importlib.metadata as m, json; print(json.dumps([(d.name, d.version) for d in m.distributions()]))"
     found = {}  # a package that the interpreter lacks (or an interpreter that fails) is null
     with contextlib.suppress(OSError, ValueError, TypeError, subprocess.TimeoutExpired):

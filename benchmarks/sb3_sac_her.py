@@ -2,10 +2,16 @@
 
     python benchmarks/sb3_sac_her.py --env-id PandaSlide-v3 --total-timesteps 3000 --log-freq 250 --threads 1
 
-The hyperparameters are the dicts below. Prints ``global_step=N SPS=S`` every --log-freq env steps, as the scripts do.
+The hyperparameters are sac_hier.py's Args defaults (gamma as the script resolves it for the env), mapped onto SB3's
+names by hyperparameters(). One exception: SB3 acts at random until its learning starts, so --learning-starts
+defaults to throughput.py's LEARNING_STARTS (1,000), the step at which throughput.py starts ours learning and their
+random steps end; sac_hier.py's own default is 100. Prints ``global_step=N SPS=S`` every --log-freq env steps, as
+the scripts do.
 """
 
 import argparse
+import os
+import sys
 import time
 
 import gymnasium as gym
@@ -13,6 +19,10 @@ import panda_gym  # noqa: F401  (registers the Panda envs)
 import torch
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
+
+sys.path.append(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root: the agents
+from sac_hier import Args, open_envs  # noqa: E402  (the one source of the hyperparameters)
+from throughput import LEARNING_STARTS  # noqa: E402
 
 
 class Progress(BaseCallback):
@@ -28,18 +38,38 @@ class Progress(BaseCallback):
         return True
 
 
-if __name__ == "__main__":
+def hyperparameters(args):
+    """SB3 SAC's keyword arguments for sac_hier.py's resolved Args (their gamma set), HER included."""
+    if args.policy_lr != args.q_lr:
+        raise ValueError(f"SB3's SAC has one learning rate: --policy-lr {args.policy_lr} and --q-lr {args.q_lr} differ")
+    return {"learning_rate": args.policy_lr, "buffer_size": args.buffer_size, "batch_size": args.batch_size,
+            "learning_starts": args.learning_starts, "tau": args.tau, "gamma": args.gamma,
+            "train_freq": args.update_every, "gradient_steps": args.update_every,  # update_every updates each phase
+            "ent_coef": "auto" if args.autotune else args.alpha, "seed": args.seed,
+            "policy_kwargs": {"net_arch": {"pi": [args.hidden_dim] * 3, "qf": [args.hidden_dim] * 3}},
+            "replay_buffer_class": HerReplayBuffer,
+            "replay_buffer_kwargs": {"n_sampled_goal": args.her_k, "goal_selection_strategy": args.her_strategy}}
+
+
+def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env-id", default="PandaSlide-v3")
     p.add_argument("--total-timesteps", type=int, default=3000)
+    p.add_argument("--learning-starts", type=int, default=LEARNING_STARTS, help="random actions until then (SB3)")
     p.add_argument("--log-freq", type=int, default=250)
     p.add_argument("--threads", type=int, default=1)
-    args = p.parse_args()
-    torch.set_num_threads(args.threads)
-    her = {"n_sampled_goal": 4, "goal_selection_strategy": "final"}
-    net = {"net_arch": {"pi": [256] * 3, "qf": [256] * 3}}
-    hyper = {"learning_rate": 1e-3, "buffer_size": 1_000_000, "batch_size": 256, "learning_starts": 1000}
-    hyper |= {"tau": 0.005, "gamma": 0.95, "train_freq": 50, "gradient_steps": 50, "ent_coef": 0.1, "seed": 1}
-    buffer = {"replay_buffer_class": HerReplayBuffer, "replay_buffer_kwargs": her}
-    model = SAC("MultiInputPolicy", gym.make(args.env_id), policy_kwargs=net, device="cpu", **hyper, **buffer)
-    model.learn(total_timesteps=args.total_timesteps, callback=Progress(args.log_freq))
+    return p.parse_args(argv)
+
+
+def main(argv=None):
+    a = parse_args(argv)
+    torch.set_num_threads(a.threads)
+    env, eval_env, _, _, args = open_envs(Args(env_id=a.env_id, learning_starts=a.learning_starts))  # gamma resolved
+    env.close()
+    eval_env.close()
+    model = SAC("MultiInputPolicy", gym.make(a.env_id), device="cpu", **hyperparameters(args))
+    model.learn(total_timesteps=a.total_timesteps, callback=Progress(a.log_freq))
+
+
+if __name__ == "__main__":
+    main()

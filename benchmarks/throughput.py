@@ -13,7 +13,6 @@ import argparse
 import datetime
 import json
 import os
-import pathlib
 import platform
 import re
 import runpy
@@ -257,9 +256,9 @@ def floor(modes):
 def machine():
     """The CPU model and its vector flags, the BLAS torch uses and the thread settings."""
     import torch
+    from run import cpu_info  # benchmarks/run.py: the one reader of /proc/cpuinfo
 
-    first_cpu = pathlib.Path("/proc/cpuinfo").read_text().split("\n\n")[0]
-    cpu = dict(re.findall(r"^(.+?)\s*: (.*)$", first_cpu, re.M))
+    cpu = cpu_info()
     flags = cpu.get("flags", "").split()
     blas = re.search(r"BLAS_INFO=(\w+)", torch.__config__.show())
     return {

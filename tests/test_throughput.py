@@ -1,11 +1,15 @@
 """benchmarks/throughput.py: how it reads each program's progress, its flags, and the floor's parts."""
 
+import dataclasses
 import os
 import sys
 
 import pytest
+import torch
+from conftest import load_agent, load_benchmark
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+import run  # noqa: E402
 import throughput  # noqa: E402
 
 
@@ -39,16 +43,71 @@ def test_authors_command_runs_their_main_from_the_config_folder():
 
 
 def test_authors_program_needs_its_config(capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as exited:
         throughput.main(["--programs", "authors", "--out", os.devnull])
-    assert "--authors-config" in capsys.readouterr().err
+    assert exited.value.code == 2
+    assert "error: --programs authors needs --authors-config, an existing file (got None)" in capsys.readouterr().err
 
 
-def test_machine_names_the_cpu_its_vector_flags_and_blas():
+CPUINFO = """processor\t: 0
+vendor_id\t: AuthenticAMD
+model name\t: AMD EPYC 9B14
+cpu MHz\t\t: 2599.998
+flags\t\t: fpu sse2 avx2 avx512f avx512_bf16
+power management:
+
+processor\t: 1
+model name\t: another CPU
+flags\t\t: amx_tile
+"""
+
+
+def test_cpu_info_reads_the_first_processor(tmp_path):
+    (tmp_path / "cpuinfo").write_text(CPUINFO)
+    info = run.cpu_info(str(tmp_path / "cpuinfo"))
+    assert info["model name"] == "AMD EPYC 9B14" and info["cpu MHz"] == "2599.998" and info["vendor_id"] == "AuthenticAMD"
+    assert info["flags"].split() == ["fpu", "sse2", "avx2", "avx512f", "avx512_bf16"]
+    assert run.cpu_info(str(tmp_path / "none")) == {}
+
+
+def test_machine_names_the_cpu_its_vector_flags_and_blas(tmp_path, monkeypatch):
+    """throughput.py's machine() and run.py's config.json read the CPU through run.cpu_info."""
+    (tmp_path / "cpuinfo").write_text(CPUINFO)
+    read = run.cpu_info
+    monkeypatch.setattr(run, "cpu_info", lambda: read(str(tmp_path / "cpuinfo")))
     m = throughput.machine()
+    assert (m["cpu"], m["mhz"]) == ("AMD EPYC 9B14", "2599.998")
+    assert m["flags"] == {"avx2": True, "avx512f": True, "avx512_bf16": True, "amx_tile": False}
     assert m["cores"] == len(os.sched_getaffinity(0))
-    assert set(m["flags"]) == {"avx2", "avx512f", "avx512_bf16", "amx_tile"}
-    assert m["torch"] and m["cpu_capability"] and "OMP_NUM_THREADS" in m["env"]
+    assert m["torch"] == torch.__version__ and m["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert m["blas"] in torch.__config__.show() and m["env"]["OMP_NUM_THREADS"] == os.environ.get("OMP_NUM_THREADS")
+    assert run.machine(str(tmp_path / "no-python"))["cpu"] == "AMD EPYC 9B14"
+    monkeypatch.setattr(run, "cpu_info", lambda: read(str(tmp_path / "none")))  # not Linux: no model name
+    assert throughput.machine()["cpu"] is None and run.machine(str(tmp_path / "no-python"))["cpu"]
+
+
+def test_sb3_peer_takes_sac_hier_py_hyperparameters():
+    """benchmarks/sb3_sac_her.py maps sac_hier.py's Args onto SB3's names: a changed value reaches SB3."""
+    sb3 = load_benchmark("sb3_sac_her")
+    Args = load_agent("sac_hier.py").Args
+    args = dataclasses.replace(Args(), gamma=0.9, policy_lr=3e-4, q_lr=3e-4, buffer_size=5000, batch_size=64, tau=0.01,
+                               update_every=20, hidden_dim=64, alpha=0.3, seed=5, her_k=2, her_strategy="future",
+                               learning_starts=700)
+    h = sb3.hyperparameters(args)
+    assert {k: h[k] for k in ("learning_rate", "buffer_size", "batch_size", "learning_starts", "tau", "gamma",
+                              "train_freq", "gradient_steps", "ent_coef", "seed")} == {
+        "learning_rate": 3e-4, "buffer_size": 5000, "batch_size": 64, "learning_starts": 700, "tau": 0.01,
+        "gamma": 0.9, "train_freq": 20, "gradient_steps": 20, "ent_coef": 0.3, "seed": 5}
+    assert h["policy_kwargs"] == {"net_arch": {"pi": [64] * 3, "qf": [64] * 3}}
+    assert h["replay_buffer_kwargs"] == {"n_sampled_goal": 2, "goal_selection_strategy": "future"}
+    assert sb3.hyperparameters(dataclasses.replace(args, autotune=True))["ent_coef"] == "auto"
+    with pytest.raises(ValueError, match="one learning rate"):
+        sb3.hyperparameters(dataclasses.replace(args, q_lr=1e-3))
+    # its default --learning-starts is the step at which throughput.py starts ours learning (and SB3's random
+    # actions end, as ours do with --random-steps 1000), not sac_hier.py's 100
+    assert sb3.parse_args([]).learning_starts == throughput.LEARNING_STARTS == Args().random_steps == 1000
+    ours = throughput.command("sac", 750, 1, "runs")
+    assert ours[ours.index("--learning-starts") + 1] == "1000"
 
 
 @pytest.mark.slow

@@ -21,8 +21,9 @@ from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 
 sys.path.append(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository root: the agents
-from sac_hier import Args, open_envs  # noqa: E402  (the one source of the hyperparameters)
 from throughput import LEARNING_STARTS  # noqa: E402
+
+from sac_hier import Args, open_envs  # noqa: E402  (the one source of the hyperparameters)
 
 
 class Progress(BaseCallback):

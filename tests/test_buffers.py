@@ -484,7 +484,7 @@ def test_xi_fix_is_constant_and_n_hier_zero_while_empty():
 
 def test_xi_prioritized_eq4_with_clipping():
     buf = hier(xi_mode="prioritized", xi=0.5, xi_alpha=0.95, xi_min=0.1, xi_max=0.9)
-    assert buf.update_xi(td_ser_mean=1.0, td_hier_mean=3.0) == pytest.approx(0.739560, abs=1e-6)  # 2.8408 / 3.8408
+    assert buf.update_xi(td_ser_mean=1.0, td_hier_mean=3.0) == pytest.approx(0.739560, abs=1e-6)  # 2.8397 / 3.8397
     assert buf.xi == pytest.approx(0.739560, abs=1e-6)
     buf.add(*rows(0, 1, OBS + GOAL, ACT))
     assert buf.n_hier(256) == 189  # int(0.7396 * 256 = 189.3)
@@ -492,7 +492,7 @@ def test_xi_prioritized_eq4_with_clipping():
     assert buf.update_xi(1.0, 100.0) == 0.9  # 0.987 clipped
     assert buf.update_xi(1.0, 0.0) == 0.1  # 0 clipped
     assert buf.update_xi(0.0, 0.0) == 0.5  # 0/0 guarded
-    assert buf.update_xi(0.4, 0.1) == pytest.approx(0.211939, abs=1e-6)  # 0.1123 / (0.1123 + 0.4175)
+    assert buf.update_xi(0.4, 0.1) == pytest.approx(0.211321, abs=1e-6)  # 0.1122 / (0.1122 + 0.4188)
     flat = hier(xi_mode="prioritized", xi_alpha=0.0)  # footnote 11: alpha_p = 0 gives 0.5
     assert flat.update_xi(1.0, 50.0) == 0.5
 

@@ -1,8 +1,13 @@
-"""The README stays short, links every docs/ page, and every relative link in README.md and docs/*.md resolves."""
+"""The README stays short, links every docs/ page, and every relative link in README.md and docs/*.md resolves; the
+numbers the pages quote from committed results are those results (the generated blocks, summary.json, the JSON of
+the speed tables)."""
 
 import glob
+import json
+import math
 import os
 import re
+import sys
 
 import pytest
 from conftest import ROOT
@@ -121,3 +126,247 @@ def test_the_code_excerpts_of_the_docs_are_the_code(tmp_path):
     page = tmp_path / "page.md"
     page.write_text('```python title="a.py"\ny = 2\nz = 3\n```\n\n```python title="a.py"\nx = 1\nz = 3\n```\n')
     assert stale_excerpts(str(page), root=str(tmp_path)) == ["a.py: x = 1 ..."]
+
+
+# ---------------------------------------------------------------- numbers in the prose, checked against their source
+
+def normalised(text):
+    return " ".join(text.split())
+
+
+def block(path, name):
+    """The text between a page's <!-- name:start --> and <!-- name:end --> markers (written by report.py)."""
+    text = open(path, encoding="utf-8").read()
+    return text[text.index(f"<!-- {name}:start -->") : text.index(f"<!-- {name}:end -->")]
+
+
+def prose_outside_blocks(path):
+    """A page's text with its generated blocks and code left out, whitespace normalised."""
+    text = re.sub(r"<!-- ([\w-]+):start -->.*?<!-- \1:end -->", "", open(path, encoding="utf-8").read(), flags=re.S)
+    return normalised(re.sub(r"^```.*?^```", "", text, flags=re.S | re.M))
+
+
+def tables(text):
+    """Every markdown table of ``text`` as a list of {header: cell} rows, each row with the ### heading above it."""
+    rows, header, heading = [], None, None
+    for line in text.splitlines():
+        if line.startswith("### "):
+            heading = line[4:].strip()
+        if not line.startswith("|"):
+            header = None
+            continue
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if header is None:
+            header = cells
+        elif not set("".join(cells)) <= set("-: "):
+            rows.append({"###": heading, **dict(zip(header, cells))})
+    return rows
+
+
+def row(rows, **match):
+    [found] = [r for r in rows if all(r.get(k) == v for k, v in match.items())]
+    return found
+
+
+def number(cell):
+    """The leading number of a cell: '0.620 [0.580, 0.660]' -> 0.62, '500,000' -> 500000."""
+    return float(re.match(r"-?[\d,]*\.?\d+", cell).group(0).replace(",", ""))
+
+
+def agrees(quoted, source):
+    """A number quoted in prose agrees with its source when it is the source rounded to the quoted digits (the
+    source itself printed to 3 decimals)."""
+    digits = len(quoted.partition(".")[2])
+    return abs(float(quoted) - source) <= 0.5 * 10 ** -digits + 0.0005
+
+
+def claim(text, pattern):
+    found = re.search(pattern, text)
+    assert found, f"no sentence matches {pattern!r}"
+    return found.groups()
+
+
+WORDS = {"two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8}
+FIDELITY = os.path.join(ROOT, "docs", "fidelity.md")
+
+
+def test_readme_results_prose_is_the_generated_blocks():
+    """The README's Results prose paraphrases the results block below it and fidelity.md's generated blocks: each
+    number it quotes is the block's, rounded."""
+    text = prose_outside_blocks(README)
+    results = tables(block(README, "results"))
+    side = tables(block(FIDELITY, "side-by-side"))
+    study, late = tables(block(FIDELITY, "fidelity-slide-hier")), tables(block(FIDELITY, "fidelity-slide-hier-5e5"))
+
+    def ours(env, config, column="IQM (best) [95% CI]"):
+        return number(row(results, **{"###": env, "Config": config})[column])
+
+    hier_slide, hier_pnp = ("PandaSlide-v3", "HiER [HER]"), ("PandaPickAndPlace-v3", "HiER [HER]")
+    quoted = claim(text, r"\((\d\.\d+) against (\d\.\d+) on PandaSlide-v3, (\d\.\d+) against (\d\.\d+) on "
+                         r"PandaPickAndPlace-v3 with (\d) runs so far\)")
+    sources = [ours(*hier_slide), ours(*hier_slide, "Paper IQM"), ours(*hier_pnp), ours(*hier_pnp, "Paper IQM"),
+               ours(*hier_pnp, "Seeds")]
+    assert all(agrees(q, s) for q, s in zip(quoted, sources)), (quoted, sources)
+    quoted = claim(text, r"Slide's Baseline \[HER\] \((\d\.\d+) against (\d\.\d+)\)")
+    sources = [ours("PandaSlide-v3", "Baseline [HER]"), ours("PandaSlide-v3", "Baseline [HER]", "Paper IQM")]
+    assert all(agrees(q, s) for q, s in zip(quoted, sources)), (quoted, sources)
+    n, iqm = claim(text, r"the authors' code's (\w+) runs at 5e5 lie on both sides of ours \([^)]*; IQM (\d\.\d+)\)")
+    theirs = row(side, env="PandaSlide-v3", config="HiER [HER]", code="authors' code", budget="500,000")
+    assert WORDS[n] == number(theirs["runs"]) and agrees(iqm, number(theirs["IQM of best success [95% CI]"]))
+    n, paper = claim(text, r"so with (\d) runs their code too lies below the paper's (\d\.\d+)")
+    assert int(n) == number(theirs["runs"]) and agrees(paper, ours(*hier_slide, "Paper IQM"))
+    assert number(theirs["IQM of best success [95% CI]"]) < float(paper)
+    quoted = claim(text, r"\(IQM (\d\.\d+) against (\d\.\d+), probability of improvement below\)")
+    sources = [ours(*hier_slide), ours("PandaSlide-v3", "HiER [HER] [hier-include-eval=false]")]
+    assert all(agrees(q, s) for q, s in zip(quoted, sources)), (quoted, sources)
+    p_best, p_mw = "P(X > Y), best success [95% CI]", "one-sided Mann-Whitney p, best"
+
+    pair = row(study, **{"X > Y": "authors' code > ours"})
+    (runs,) = claim(text, r"A controlled experiment to 1e5 steps, (\d) runs each of ours")
+    assert all(r["runs X / Y"] == f"{runs} / {runs}" for r in study if "X > Y" in r), runs
+    quoted = claim(text, r"probability of improvement (\d\.\d+) on best success, one-sided Mann-Whitney "
+                         r"p = (\d\.\d+)\)")
+    assert agrees(quoted[0], number(pair[p_best])) and agrees(quoted[1], number(pair[p_mw])), (quoted, pair)
+    pair = row(late, budget="310,000", **{"X > Y": "authors' code > ours"})
+    runs, *quoted = claim(text, r"at 3\.1e5 steps with (\d) runs of each code \(probability of improvement (\d\.\d+), "
+                                r"p = (\d\.\d+)\)")
+    assert pair["runs X / Y"] == f"{runs} / {runs}" and agrees(quoted[0], number(pair[p_best]))
+    assert agrees(quoted[1], number(pair[p_mw])), (quoted, pair)
+    pair = row(late, budget="500,000", **{"X > Y": "authors' code > ours"})
+    n_theirs, n_ours, *quoted = claim(text, r"at 5e5 with (\d) runs of theirs against (\d) of ours \((\d\.\d+), "
+                                            r"p = (\d\.\d+)\)")
+    assert pair["runs X / Y"] == f"{n_theirs} / {n_ours}" and agrees(quoted[0], number(pair[p_best]))
+    assert agrees(quoted[1], number(pair[p_mw])), (quoted, pair)
+
+    # "The paper's order (HiER+ > HiER > Baseline [HER]) holds on both envs, and HiER+ [HER] matches or beats the
+    # paper's IQM": every pair agrees, and HiER+ [HER]'s IQM is at least the paper's on each env
+    assert "The paper's order (HiER+ > HiER > Baseline [HER]) holds on both envs" in text
+    orderings = re.findall(r"(\d) agree, (\d) disagree", block(README, "results"))
+    assert orderings and all(d == "0" for _, d in orderings)
+    for env in ("PandaSlide-v3", "PandaPickAndPlace-v3"):
+        assert ours(env, "HiER+ [HER]") >= ours(env, "HiER+ [HER]", "Paper IQM") - 0.005, env
+
+
+def table3_sps():
+    return [json.load(open(p))["sps"] for p in glob.glob(os.path.join(ROOT, "benchmarks", "results", "table3", "*",
+                                                                      "summary.json"))]
+
+
+def test_reproducing_timings_are_the_committed_runs():
+    """docs/reproducing.md's steps/s and hours of the Table 3 grid: the finished runs' summary.json (sps over each
+    run's last start), 5e5 steps a run, 18 runs two at a time."""
+    sps = table3_sps()
+    assert len(sps) >= 10
+    text = normalised(open(os.path.join(ROOT, "docs", "reproducing.md"), encoding="utf-8").read())
+    low, high = round(min(sps)), round(max(sps))
+    hours = [5e5 / s / 3600 for s in (max(sps), min(sps))]
+    grid = 18 * sum(5e5 / s for s in sps) / len(sps) / 2 / 3600  # 18 runs of the mean time, two at a time
+    assert f"At {low}-{high} steps/s per run" in text
+    assert f"a run takes {hours[0]:.1f}-{hours[1]:.1f} hours, the grid about {round(grid, -1):.0f}" in text
+    # our first grids (benchmarks/results/runs), one run at a time: each run's budget at its speed
+    first = {}
+    for grid in ("slide", "push"):
+        for path in glob.glob(os.path.join(ROOT, "benchmarks", "results", "runs", grid, "*", "summary.json")):
+            steps = json.load(open(os.path.join(os.path.dirname(path), "args.json")))["total_timesteps"]
+            first.setdefault(grid, []).append((json.load(open(path))["sps"], steps))
+    sps = [s for runs in first.values() for s, _ in runs]
+    hours = {grid: round(sum(steps / s for s, steps in runs) / 3600) for grid, runs in first.items()}
+    assert f"At {round(min(sps))}-{round(max(sps))} steps/s per run (their summary.json" in text
+    assert f"the Slide grid takes about {hours['slide']} hours of this machine and the Push grid about " \
+           f"{hours['push']};" in text
+
+
+SPEED = os.path.join(ROOT, "docs", "speed.md")
+PROGRAMS = {"`sac_hier.py`": "sac", "`sac_hier.py --bf16`": "sac-bf16", "`td3_hier.py`": "td3",
+            "`ddpg_hier.py`": "ddpg", "SB3 SAC + HerReplayBuffer": "sb3", "the authors' code": "authors"}
+
+
+def test_speed_table_is_its_json():
+    """docs/speed.md's table for the AMD EPYC: each cell is throughput_epyc.json's median steps/s (share of the floor,
+    ratio to SB3), the floor row its floor; and the sentence under it its ratios.
+    LEAD (issue 60): fails until docs/speed.md says "1.12x in a grid" (89.5 / 79.5 = 1.125 in the JSON, 1.12 rounded),
+    not 1.13x."""
+    result = json.load(open(os.path.join(ROOT, "benchmarks", "results", "throughput_epyc.json")))
+    text = open(SPEED, encoding="utf-8").read()
+    section = text[text.index("### This machine: a 2-vCPU AMD EPYC") :]
+    assert "--out benchmarks/results/throughput_epyc.json" in normalised(section[: section.index("| program |")])
+    rows = tables(section[: section.index("\n\n", section.index("| program |"))])
+    modes = {"all-cores": "all-cores, steps/s", "two-runs": "two-runs, total steps/s"}
+    for r in rows:
+        for mode, column in modes.items():
+            if r["program"] == "floor":
+                floor = result["floor"][mode]
+                expected = (f"{floor['steps_per_s']:.1f} (GEMMs {floor['gemm_ms_per_step']:.1f} ms + env "
+                            f"{floor['env_ms_per_step']:.2f} ms a step")
+                assert r[column].startswith(expected), (r[column], expected)
+                continue
+            name = PROGRAMS[r["program"]]
+            share, vs_sb3 = result["share_of_floor"][mode][name], result["vs_sb3"][mode][name]
+            parts = [f"{share:.0%}" if share is not None else "-"] + ([f"{vs_sb3:.2f}x"] if name != "sb3" else [])
+            expected = f"{result['steps_per_s'][mode][name]['median']:.1f} ({', '.join(parts)})"
+            assert r[column] == expected, (r["program"], mode, r[column], expected)
+    assert len(rows) == len(PROGRAMS) + 1
+    median = {m: {n: v["median"] for n, v in by.items()} for m, by in result["steps_per_s"].items()}
+    vs_authors = [median[m]["sac"] / median[m]["authors"] for m in modes]
+    vs_sb3 = [result["vs_sb3"][m]["sac"] for m in modes]
+    shares = [result["share_of_floor"][m]["sac"] for m in modes]
+    assert (f"Ours runs {vs_authors[0]:.2f}x the authors' code on all cores and {vs_authors[1]:.2f}x in a grid, and "
+            f"{vs_sb3[0]:.2f}x / {vs_sb3[1]:.2f}x SB3") in normalised(section)
+    assert f"ours is at {shares[0]:.0%} and {shares[1]:.0%}" in normalised(section)
+    bf16 = [median[m]["sac-bf16"] / median[m]["sac"] for m in modes]
+    assert f"runs {bf16[0]:.2f}x (one run) and {bf16[1]:.2f}x (grid) the fp32" in normalised(section)
+
+
+def test_fidelity_names_the_authors_runs_that_reached_5e5():
+    """The side by side's prose names the authors' PandaSlide-v3 runs of each config that reached 5e5 steps (their
+    committed eval.csv), as the block scores them.
+    LEAD (issue 60): fails until docs/fidelity.md's "2 runs each of the authors' code to 5e5 steps (...)" is replaced
+    (HiER [HER]: r1, r3 and r4 reached 5e5, r2 stopped at 3.1e5; Baseline [HER]: none did), e.g. "the authors' code's
+    runs meant for 5e5 steps (resumed across sessions; HiER [HER]: r1, r3 and r4 reached 5e5, r2 stopped short;
+    Baseline [HER]: none reached 5e5, r1-r5 stopped short)"."""
+    text = open(FIDELITY, encoding="utf-8").read()
+    start, end = text.index("## Side by side with the authors' code"), text.index("<!-- side-by-side:start")
+    section = normalised(text[start:end])
+    assert "2 runs each of the authors' code to 5e5" not in section
+    for slug, config in (("hier_her", "HiER [HER]"), ("baseline_her", "Baseline [HER]")):
+        reached = []
+        for path in sorted(glob.glob(os.path.join(ROOT, "benchmarks", "results", "authors",
+                                                  f"authors_PandaSlide-v3_{slug}_r*", "eval.csv"))):
+            if open(path).read().split()[-1].split(",")[0] == "500000":
+                reached.append(re.search(r"_(r\d+)$", os.path.dirname(path)).group(1))
+        assert f"{config}: {listed(reached)} reached 5e5" in section, (config, reached)
+
+
+def listed(names):
+    """'none', 'r1', 'r1 and r3', 'r1, r3 and r4'."""
+    if len(names) < 2:
+        return names[0] if names else "none"
+    return ", ".join(names[:-1]) + " and " + names[-1]
+
+
+def test_method_quotes_only_numbers_of_the_equations():
+    """docs/method.md's figures come from a run that is not committed: the page quotes Eq. 2's lambda at the first log
+    point of that run's budget (30,000 steps, z_sat 0.8, -50 to -10 on Panda), computed here by buffers.py, and no
+    number read off the run."""
+    sys.path.insert(0, ROOT)
+    from buffers import HighlightBuffer
+
+    text = normalised(open(os.path.join(ROOT, "docs", "method.md"), encoding="utf-8").read())
+    assert "--total-timesteps 30000" in text and "log points every 1,000 steps" in text
+    lam = HighlightBuffer(1, 1, 1, total_timesteps=30_000, lambda_start=-50, lambda_end=-10).update_lambda(1000)
+    assert f"-50 + 40 x 1,000 / 24,000 = {lam:.1f} at step 1,000" in text
+    assert f"-10 from step {int(0.8 * 30_000):,} (0.8 of the budget)" in text
+    read_off_the_run = ["In this run", "88 %", "0.53", "2,504", "0.19", "0.39", "mean 0.27", "0.25 (step 1,000)"]
+    assert [n for n in read_off_the_run if n in text] == []
+
+
+def test_checkpoints_lists_the_flags_a_resume_may_change():
+    """docs/checkpoints.md names the flags --resume lets change: exactly the scripts' MAY_CHANGE_ON_RESUME (less
+    --resume and --eval-only, which make the resume)."""
+    from conftest import load_agent
+
+    text = normalised(open(os.path.join(ROOT, "docs", "checkpoints.md"), encoding="utf-8").read())
+    listed_flags = text[text.index("Flags given with `--resume` may change only") :].split("); a flag that differs")[0]
+    named = set(re.findall(r"`--([a-z-]+)`", listed_flags)) - {"resume"}
+    allowed = {f.replace("_", "-") for f in load_agent("sac_hier.py").MAY_CHANGE_ON_RESUME} - {"resume", "eval-only"}
+    assert named == allowed

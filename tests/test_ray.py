@@ -240,7 +240,8 @@ def can_unshare():
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not can_unshare(), reason="needs mount namespaces (unshare -m, as root) to hide a folder")
+@pytest.mark.skipif(not can_unshare(), reason="needs a mount namespace to hide a folder: unshare -m, as root "
+                    "(sudo python -m pytest tests/test_ray.py -k does_not_see; docs/testing.md)")
 def test_a_results_folder_a_node_does_not_see_is_refused(tmp_path):
     """The head (the only node) runs in a mount namespace where an empty tmpfs hides the results folder: its
     check really looks for the driver's probe file, does not find it, and nothing runs."""

@@ -440,7 +440,9 @@ def test_cli_subprocess_smoke(tmp_path):
 
 # ----------------------------------------------------------------------------- against the paper
 
-PAPER_TXT = os.path.join(ROOT, "..", "shared", "paper", "hier-paper.txt")
+# the paper's text (Horvath et al., IEEE Access 2024, as plain text with tab-separated table cells) is not in the
+# repository: HIER_PAPER_TXT=<its path> runs the check of paper_results.csv against it (docs/testing.md)
+PAPER_TXT = os.environ.get("HIER_PAPER_TXT")
 
 
 def paper(env, config, column="iqm"):
@@ -503,8 +505,8 @@ def test_paper_labels_are_report_labels_and_og_is_one_minus_mean():
 def test_paper_numbers_match_the_paper_text():
     import re
 
-    if not os.path.isfile(PAPER_TXT):
-        pytest.skip(f"the paper's text is not at {PAPER_TXT}")
+    if not PAPER_TXT or not os.path.isfile(PAPER_TXT):
+        pytest.skip(f"needs the paper's text: HIER_PAPER_TXT=<path> (now {PAPER_TXT!r}; docs/testing.md)")
     lines = open(PAPER_TXT, encoding="utf-8").read().splitlines()
     cell = re.compile(r"-?\d\.\d\d( -?\d\.\d\d)*")
     for title, table in (

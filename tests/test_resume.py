@@ -120,7 +120,8 @@ def test_a_crash_while_writing_a_checkpoint_keeps_the_last_good_one(tmp_path):
     """The process dies halfway through writing its second checkpoint: checkpoint.pt is still the first, whole, and
     the run resumes from it to the end (sac_hier.py for the three: the machinery is the same)."""
     (tmp_path / "crash_in_save.py").write_text(CRASH_IN_SECOND_SAVE)
-    proc = start_script("sac_hier.py", ARGS, tmp_path, "crash", python=(sys.executable, str(tmp_path / "crash_in_save.py")))
+    python = (sys.executable, str(tmp_path / "crash_in_save.py"))
+    proc = start_script("sac_hier.py", ARGS, tmp_path, "crash", python=python)
     out, err = proc.communicate(timeout=600)
     assert proc.returncode == 9, err[-2000:]
     run_dir = tmp_path / "crash"

@@ -216,10 +216,11 @@ def test_cli_overrides_the_preset_and_orders_seed_major(tmp_path):
 def test_extra_may_not_set_runner_flags(tmp_path, capsys):
     for extra in ["--seed 3", "--runs-dir x", "--no-her", "--total-timesteps=10", "--resume x"]:
         with pytest.raises(SystemExit) as exited:
-            run.main(["--preset", "smoke", "--results", str(tmp_path), "--dry-run", "--extra", extra])
+            run.main(["--preset", "smoke", "--results", str(tmp_path), "--dry-run", f"--extra={extra}"])
         assert exited.value.code == 2  # argparse's usage error
         flag = extra.split()[0].split("=")[0]
-        assert f"error: --extra may not set {flag}: the label, the runner or its own flag sets it" in capsys.readouterr().err
+        message = f"error: --extra may not set {flag}: the label, the runner or its own flag sets it"
+        assert message in capsys.readouterr().err
 
 
 def test_print_commands_parse_back_to_the_argv(tmp_path, capsys):

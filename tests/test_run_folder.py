@@ -110,7 +110,9 @@ def test_a_locked_run_folder_is_refused_and_left_untouched(agent, how, tmp_path)
     run_dir = tmp_path / "run"
     with hold_lock(run_dir):
         (run_dir / "eval.csv").write_text("global_step,success_rate,mean_return,mean_length\n")
-        flags = ["--resume", fake_checkpoint(agent, run_dir)] if how == "resume" else TINY + ["--env-id", "PandaPush-v3"]
+        flags = TINY + ["--env-id", "PandaPush-v3"]
+        if how == "resume":
+            flags = ["--resume", fake_checkpoint(agent, run_dir)]
         before = snapshot(run_dir)
         proc, _ = run_script(agent, flags, tmp_path)
         assert proc.returncode == 1, proc.stderr[-2000:]

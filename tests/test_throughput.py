@@ -65,7 +65,7 @@ flags\t\t: amx_tile
 def test_cpu_info_reads_the_first_processor(tmp_path):
     (tmp_path / "cpuinfo").write_text(CPUINFO)
     info = run.cpu_info(str(tmp_path / "cpuinfo"))
-    assert info["model name"] == "AMD EPYC 9B14" and info["cpu MHz"] == "2599.998" and info["vendor_id"] == "AuthenticAMD"
+    assert (info["model name"], info["cpu MHz"], info["vendor_id"]) == ("AMD EPYC 9B14", "2599.998", "AuthenticAMD")
     assert info["flags"].split() == ["fpu", "sse2", "avx2", "avx512f", "avx512_bf16"]
     assert run.cpu_info(str(tmp_path / "none")) == {}
 

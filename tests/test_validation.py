@@ -52,18 +52,24 @@ def exit_code(e):
 
 
 def args_refusal(agent, argv, capsys):
-    """(exit status, message) with which parsing argv into the script's Args exits, or None when Args accepts it."""
+    """(exit status, text) with which parsing argv into the script's Args exits, or None when Args accepts it: the
+    scripts' own message (sys.exit's text), or what tyro printed on stderr."""
     try:
         tyro.cli(load_agent(agent).Args, args=argv)
     except SystemExit as e:
-        return exit_code(e), normalise(f"{e.code if isinstance(e.code, str) else ''} {capsys.readouterr().err}")
+        return exit_code(e), e.code if isinstance(e.code, str) else capsys.readouterr().err
     return None
 
 
 def args_error(agent, argv, capsys):
     """The message with which parsing argv into the script's Args exits, or None when Args accepts it."""
     refusal = args_refusal(agent, argv, capsys)
-    return refusal and refusal[1]
+    return refusal and normalise(refusal[1])
+
+
+def error_lines(text):
+    """The `error: ...` lines of the scripts' own refusals."""
+    return [normalise(line) for line in text.splitlines() if line.startswith("error: ")]
 
 
 def skip_if_installed(argv):
@@ -82,28 +88,23 @@ def test_args_refuse_bad_input(agent, argv, message, capsys):
     refusal = args_refusal(agent, argv, capsys)
     if refusal is None:
         pytest.skip("checked once the env and the components are built: test_script_refuses_bad_input")
-    assert refusal[0] == promised_code(message), refusal
-    assert normalise(message) in refusal[1]
-
-
-def error_lines(text):
-    """The `error: ...` lines of the scripts' own refusals."""
-    return [normalise(line) for line in text.splitlines() if line.startswith("error: ")]
+    code, text = refusal
+    assert code == promised_code(message), refusal
+    if code == 1:
+        assert any(normalise(message) in line for line in error_lines(text)), text
+    else:
+        assert normalise(message) in normalise(text)
 
 
 def test_agent_flags(agent, capsys):
     for argv, message in AGENT_ROWS[agent]:
-        try:
-            tyro.cli(load_agent(agent).Args, args=argv)
-        except SystemExit as e:
-            assert exit_code(e) == 1 and any(normalise(message) in line for line in error_lines(e.code)), e.code
-        else:
-            raise AssertionError(f"{agent} accepted {argv}")
+        code, text = args_refusal(agent, argv, capsys)
+        assert code == 1 and any(normalise(message) in line for line in error_lines(text)), text
 
 
 def test_eval_only_needs_resume(agent, capsys):
-    code, err = args_refusal(agent, ["--eval-only", "--eval-episodes", "3"], capsys)
-    assert code == 1 and normalise("error: --eval-only needs --resume <checkpoint.pt>") in err
+    code, text = args_refusal(agent, ["--eval-only", "--eval-episodes", "3"], capsys)
+    assert code == 1 and "error: --eval-only needs --resume <checkpoint.pt>" in text
 
 
 @pytest.mark.slow

@@ -4,7 +4,6 @@ the speed tables)."""
 
 import glob
 import json
-import math
 import os
 import re
 import sys
@@ -283,9 +282,8 @@ PROGRAMS = {"`sac_hier.py`": "sac", "`sac_hier.py --bf16`": "sac-bf16", "`td3_hi
 
 def test_speed_table_is_its_json():
     """docs/speed.md's table for the AMD EPYC: each cell is throughput_epyc.json's median steps/s (share of the floor,
-    ratio to SB3), the floor row its floor; and the sentence under it its ratios.
-    LEAD (issue 60): fails until docs/speed.md says "1.12x in a grid" (89.5 / 79.5 = 1.125 in the JSON, 1.12 rounded),
-    not 1.13x."""
+    ratio to SB3), the floor row its floor; and the sentence under it its ratios (from the medians: 89.46 / 79.54 =
+    1.1247 in a grid is 1.12x, where the table's rounded 89.5 / 79.5 would give 1.13x)."""
     result = json.load(open(os.path.join(ROOT, "benchmarks", "results", "throughput_epyc.json")))
     text = open(SPEED, encoding="utf-8").read()
     section = text[text.index("### This machine: a 2-vCPU AMD EPYC") :]
@@ -319,11 +317,7 @@ def test_speed_table_is_its_json():
 
 def test_fidelity_names_the_authors_runs_that_reached_5e5():
     """The side by side's prose names the authors' PandaSlide-v3 runs of each config that reached 5e5 steps (their
-    committed eval.csv), as the block scores them.
-    LEAD (issue 60): fails until docs/fidelity.md's "2 runs each of the authors' code to 5e5 steps (...)" is replaced
-    (HiER [HER]: r1, r3 and r4 reached 5e5, r2 stopped at 3.1e5; Baseline [HER]: none did), e.g. "the authors' code's
-    runs meant for 5e5 steps (resumed across sessions; HiER [HER]: r1, r3 and r4 reached 5e5, r2 stopped short;
-    Baseline [HER]: none reached 5e5, r1-r5 stopped short)"."""
+    committed eval.csv), as the block scores them; the old "2 runs each of the authors' code to 5e5" is gone."""
     text = open(FIDELITY, encoding="utf-8").read()
     start, end = text.index("## Side by side with the authors' code"), text.index("<!-- side-by-side:start")
     section = normalised(text[start:end])

@@ -364,3 +364,24 @@ def test_checkpoints_lists_the_flags_a_resume_may_change():
     named = set(re.findall(r"`--([a-z-]+)`", listed_flags)) - {"resume"}
     allowed = {f.replace("_", "-") for f in load_agent("sac_hier.py").MAY_CHANGE_ON_RESUME} - {"resume", "eval-only"}
     assert named == allowed
+
+
+def test_testing_names_the_tests_ci_skips_and_how_to_run_them():
+    """docs/testing.md's "What CI does not run": each test it names is in its file, each `-k` it gives selects that
+    test, and each named test's skip reason points at the page."""
+    text = open(os.path.join(ROOT, "docs", "testing.md"), encoding="utf-8").read()
+    section = normalised(text[text.index("## What CI does not run") :])
+    named = re.findall(r"`(tests/\w+\.py)(?:::(\w+))?`", section)
+    assert {f for f, _ in named} >= {"tests/test_ray.py", "tests/test_report.py", "tests/test_policy_gif.py"}
+    for file, test in named:
+        code = open(os.path.join(ROOT, file), encoding="utf-8").read()
+        assert "skip" in code, file
+        if test:
+            assert f"def {test}(" in code, (file, test)
+    for file, expression in re.findall(r"pytest -q (tests/\w+\.py) -k (\w+)", section):
+        selected = [t for f, t in named if f == file and expression in t]
+        assert len(selected) == 1, (file, expression)
+        code = open(os.path.join(ROOT, file), encoding="utf-8").read()
+        at = code.index(f"def {selected[0]}(")
+        body = code[code.rfind("\n\n\n", 0, at) : code.find("\n\n\n", at)]  # its decorators and its body
+        assert "docs/testing.md" in body, (file, selected[0])

@@ -15,20 +15,10 @@ import os
 import warnings
 
 import pandas as pd
-from tensorboard.backend.event_processing import event_accumulator
+
+from benchmarks import scalars  # the one TensorBoard reader
 
 warnings.simplefilter("ignore")  # TensorBoard's notes on a missing TensorFlow
-
-
-def scalars(paths, tag):
-    """{step: value} of ``tag`` over the event files ``paths`` (a later file wins a step)."""
-    values = {}
-    for path in sorted(paths):
-        events = event_accumulator.EventAccumulator(path, size_guidance={"scalars": 0})
-        events.Reload()
-        if tag in events.Tags()["scalars"]:
-            values.update({e.step: e.value for e in events.Scalars(tag)})
-    return values
 
 
 def main():
@@ -40,12 +30,12 @@ def main():
     rows = []
     for d in a.ours:
         success = pd.read_csv(os.path.join(d, "eval.csv")).set_index("global_step").success_rate.to_dict()
-        rows_hier = scalars(glob.glob(os.path.join(d, "events.out.tfevents.*")), "hier/buffer_size")
+        rows_hier = scalars.events([d]).get("hier/buffer_size", {})  # the folder, as TensorBoard reads it
         for k in range(1, a.evals + 1):
             rows.append(("ours", os.path.basename(d), k * 10_000, success.get(k * 10_000), rows_hier.get(k * 10_000)))
     for d in a.authors:
-        events = glob.glob(os.path.join(d, "*", "runs", "events.out.tfevents.*"))
-        success, rows_hier = scalars(events, "eval/success_rate"), scalars(events, "hier/buffer_size")
+        tags = scalars.events(glob.glob(os.path.join(d, "*", "runs", "events.out.tfevents.*")))  # a later start wins
+        success, rows_hier = tags.get("eval/success_rate", {}), tags.get("hier/buffer_size", {})
         for k in range(1, a.evals + 1):
             t = k * 10_000 - 1
             rows.append(("authors' code", os.path.basename(d), k * 10_000, success.get(t), rows_hier.get(t)))

@@ -63,19 +63,16 @@ print(f"training steps (every 10th, t = 10..{T - 10}) where they differ: {len(tr
 
 if len(sys.argv) > 3:
     import torch
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from benchmarks import scalars  # the one TensorBoard reader
 
     ckpt = torch.load(os.path.join(sys.argv[2], "checkpoint.pt"), weights_only=True, map_location="cpu")
     h = ckpt["hier_buffer"]
     rew, done = h["rew_buf"][: h["size"]].numpy(), h["done_buf"][: h["size"]].numpy()
     ends = np.flatnonzero(done > 0.5)
     R = np.add.reduceat(rew, np.r_[0, ends[:-1] + 1])
-    size = {}
-    for d in sorted(glob.glob(os.path.join(sys.argv[3], "*", "runs"))):
-        acc = EventAccumulator(d, size_guidance={"scalars": 0})
-        acc.Reload()
-        for e in acc.Scalars("hier/buffer_size") if "hier/buffer_size" in acc.Tags()["scalars"] else []:
-            size[(e.step + 1) // EVAL_FREQ] = int(e.value)
+    logged = scalars.events(glob.glob(os.path.join(sys.argv[3], "*", "runs"))).get("hier/buffer_size", {})
+    size = {(step + 1) // EVAL_FREQ: int(value) for step, value in logged.items()}  # a later start wins
     success = dict(np.loadtxt(os.path.join(sys.argv[2], "eval.csv"), delimiter=",", skiprows=1, usecols=(0, 1)))
     print(f"\nthe authors' run at t = {ckpt['t']}: B_hier holds {h['size']} rows, {len(ends)} episodes")
     print("k (steps (k-1)e4..ke4): episodes admitted; at most refused by ours: at the evaluation, in training")

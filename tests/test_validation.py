@@ -37,13 +37,39 @@ def normalise(text):
     return " ".join(re.sub(r"[│╭╮╰╯─]", " ", text).split())
 
 
-def args_error(agent, argv, capsys):
-    """The message with which parsing argv into the script's Args exits, or None when Args accepts it."""
+# tyro's own refusals (a choice, a type, an unknown flag) exit with 2; the scripts' checks print `error: ...` and exit
+# with 1 (docs/input-checks.md)
+TYRO = ("invalid choice", "Unrecognized options", "Error parsing")
+
+
+def promised_code(message):
+    return 2 if message.startswith(TYRO) else 1
+
+
+def exit_code(e):
+    """The process exit status of a SystemExit: sys.exit("text") exits 1."""
+    return 1 if isinstance(e.code, str) else e.code
+
+
+def args_refusal(agent, argv, capsys):
+    """(exit status, text) with which parsing argv into the script's Args exits, or None when Args accepts it: the
+    scripts' own message (sys.exit's text), or what tyro printed on stderr."""
     try:
         tyro.cli(load_agent(agent).Args, args=argv)
     except SystemExit as e:
-        return normalise(f"{e.code if isinstance(e.code, str) else ''} {capsys.readouterr().err}")
+        return exit_code(e), e.code if isinstance(e.code, str) else capsys.readouterr().err
     return None
+
+
+def args_error(agent, argv, capsys):
+    """The message with which parsing argv into the script's Args exits, or None when Args accepts it."""
+    refusal = args_refusal(agent, argv, capsys)
+    return refusal and normalise(refusal[1])
+
+
+def error_lines(text):
+    """The `error: ...` lines of the scripts' own refusals."""
+    return [normalise(line) for line in text.splitlines() if line.startswith("error: ")]
 
 
 def skip_if_installed(argv):
@@ -59,20 +85,26 @@ def test_readme_table_is_complete():
 @pytest.mark.parametrize("argv,message", ROWS, ids=IDS)
 def test_args_refuse_bad_input(agent, argv, message, capsys):
     skip_if_installed(argv)
-    err = args_error(agent, argv, capsys)
-    if err is None:
+    refusal = args_refusal(agent, argv, capsys)
+    if refusal is None:
         pytest.skip("checked once the env and the components are built: test_script_refuses_bad_input")
-    assert normalise(message) in err
+    code, text = refusal
+    assert code == promised_code(message), refusal
+    if code == 1:
+        assert any(normalise(message) in line for line in error_lines(text)), text
+    else:
+        assert normalise(message) in normalise(text)
 
 
 def test_agent_flags(agent, capsys):
     for argv, message in AGENT_ROWS[agent]:
-        assert normalise(message) in (args_error(agent, argv, capsys) or "")
+        code, text = args_refusal(agent, argv, capsys)
+        assert code == 1 and any(normalise(message) in line for line in error_lines(text)), text
 
 
 def test_eval_only_needs_resume(agent, capsys):
-    err = args_error(agent, ["--eval-only", "--eval-episodes", "3"], capsys)
-    assert normalise("error: --eval-only needs --resume <checkpoint.pt>") in (err or "")
+    code, text = args_refusal(agent, ["--eval-only", "--eval-episodes", "3"], capsys)
+    assert code == 1 and "error: --eval-only needs --resume <checkpoint.pt>" in text
 
 
 @pytest.mark.slow
@@ -82,6 +114,6 @@ def test_script_refuses_bad_input(agent, argv, message, tmp_path, capsys):
     if args_error(agent, argv, capsys) is not None:
         pytest.skip("Args refuses it: test_args_refuse_bad_input")
     proc, run_dir = run_script(agent, argv, tmp_path, timeout=120)
-    assert proc.returncode != 0
-    assert normalise(message) in normalise(proc.stderr), proc.stderr[-2000:]
+    assert proc.returncode == 1, proc.stderr[-2000:]  # the env's and the components' checks are the script's own
+    assert any(normalise(message) in line for line in error_lines(proc.stderr)), proc.stderr[-2000:]
     assert not os.path.exists(os.path.join(run_dir, "eval.csv"))  # nothing was trained

@@ -354,6 +354,7 @@ FAKE = textwrap.dedent("""
 FAIL = "import sys\nprint('something broke: line A')\nprint('Traceback: boom', file=sys.stderr)\nsys.exit(3)\n"
 
 
+@pytest.mark.slow
 def test_worker_pool_on_fake_scripts(tmp_path, capsys):
     (tmp_path / "good.py").write_text(FAKE)
     (tmp_path / "bad.py").write_text(FAIL)
@@ -430,6 +431,7 @@ def one_run(tmp_path, script):
     )
 
 
+@pytest.mark.slow
 def test_exit_zero_without_summary_is_a_failure(tmp_path, capsys):
     (tmp_path / "nosummary.py").write_text("print('ok')\n")
     assert run.main(one_run(tmp_path, "nosummary.py")) == 1 and "no summary.json" in capsys.readouterr().out
@@ -443,6 +445,7 @@ def test_missing_script_is_an_error(tmp_path, capsys):
     assert not (tmp_path / "res").exists()  # refused before anything ran
 
 
+@pytest.mark.slow
 def test_ctrl_c_terminates_children_which_checkpoint(tmp_path):
     (tmp_path / "slow.py").write_text(SLOW_SCRIPT)
     results = tmp_path / "res"
@@ -493,6 +496,7 @@ def test_list_presets(capsys):
         assert f"{name:9s} {n:4d} runs" in out
 
 
+@pytest.mark.slow
 def test_export_copies_what_describes_the_runs_with_machine_free_paths(tmp_path, capsys, monkeypatch):
     results = tmp_path / "res"
     argv = ["--env-ids", "PandaPush-v3", "--configs", "Baseline", "HiER", "ISE", "--seeds", "1",
@@ -560,6 +564,7 @@ def test_export_copies_what_describes_the_runs_with_machine_free_paths(tmp_path,
     assert not (out / absent.name).exists()
 
 
+@pytest.mark.slow
 def test_config_records_the_machine_of_each_launch(tmp_path, monkeypatch):
     """config.json's machines: the CPU, its cores and the run interpreter's versions, a new entry only when they
     change between launches (a run resumed on another machine or packages)."""
@@ -593,6 +598,7 @@ STEPS = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_progress_line_counts_runs_and_env_steps(tmp_path):
     (tmp_path / "steps.py").write_text(STEPS)
     argv = ["--scripts", "steps.py", "--script-dir", str(tmp_path), "--env-ids", "E-v0", "--configs", "Baseline",

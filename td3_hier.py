@@ -45,11 +45,11 @@ class Args:
     capture_video: bool = False  # capture videos of the evaluation episodes into videos/{run_name} (needs moviepy)
     save_model: bool = False  # whether to save the model into `runs/{run_name}`
     runs_dir: str = "runs"  # the folder that holds the run folders
-    run_name: Optional[str] = None  # the run folder's name (default: {env_id}__{exp_name}__{seed}__{unix time})
-    checkpoint_freq: int = 50_000  # env steps between checkpoints, at episode ends (0: only on SIGINT / SIGTERM)
+    run_name: Optional[str] = None  # the run folder's name (None: {env_id}__{exp_name}__{seed}__{unix time})
+    checkpoint_freq: int = 50_000  # env steps between checkpoints at episode ends (0: only at the end and on signals)
     resume: Optional[str] = None  # a checkpoint.pt to continue, with its saved configuration, in its run folder
     eval_only: bool = False  # with --resume: only evaluate its policy (--eval-episodes, c = 1); writes no run file
-    progress_bar: bool = sys.stderr.isatty()  # a bar on stderr: steps, SPS, eval success, ETA (default: on a terminal)
+    progress_bar: bool = sys.stderr.isatty()  # a bar on stderr: steps, SPS, eval success, ETA (on if stderr is a tty)
 
     # Algorithm specific arguments
     env_id: str = "PandaSlide-v3"  # the id of the goal-conditioned environment
@@ -57,7 +57,7 @@ class Args:
     total_timesteps: int = 500_000  # total env steps of the experiment (T_total)
     stop_at: Optional[int] = None  # end the run after this env step and its evaluation (schedules span T_total)
     buffer_size: int = 1_000_000  # the capacity of the standard replay buffer B_ser
-    gamma: Optional[float] = None  # the discount factor gamma (default: 0.95; 1.0 on PointMaze, as in the paper)
+    gamma: Optional[float] = None  # the discount factor gamma (None: 0.95, or 1.0 on PointMaze as in the paper)
     tau: float = 0.005  # target network polyak coefficient
     batch_size: int = 256  # the batch size n of each update (B_ser part + B_hier part)
     random_steps: int = 1000  # env steps of uniform-random actions before the policy acts (authors: start_steps)
@@ -93,15 +93,15 @@ class Args:
     hier_buffer_size: int = 1_000_000  # the capacity of the highlight buffer B_hier
     hier_lambda_mode: Literal["fix", "predefined", "ama"] = "predefined"  # lambda: fix, Eq. 2 or Eq. 3
     hier_lambda_fix: float = -20.0  # Z_lambda: the constant lambda of the fix mode
-    hier_lambda_start: Optional[float] = None  # Eq. 2's lambda at t = 0 (default: -50 on Panda, -100 on Fetch/mazes)
-    hier_lambda_end: Optional[float] = None  # predefined lambda after saturation (default: -10)
+    hier_lambda_start: Optional[float] = None  # Eq. 2 at t = 0 (None: -50 on Panda, -100 on Fetch/mazes, else -H)
+    hier_lambda_end: Optional[float] = None  # predefined lambda after saturation (None: -10, -H/5 on other envs)
     hier_lambda_z_sat: float = 0.8  # z_sat of Eq. 2: share of total timesteps after which lambda saturates
     hier_lambda_profile: Literal["linear", "sqrt", "quad"] = "linear"  # profile of the predefined lambda
-    hier_ama_lambda0: Optional[float] = None  # lambda_0 of Eq. 3, used until w returns are seen (default: -H)
-    hier_ama_lambda_max: Optional[float] = None  # lambda_max of Eq. 3 (default: -H/5)
+    hier_ama_lambda0: Optional[float] = None  # lambda_0 of Eq. 3, used until w returns are seen (None: -H)
+    hier_ama_lambda_max: Optional[float] = None  # lambda_max of Eq. 3 (None: -H/5)
     hier_ama_m: float = 10.0  # M of Eq. 3: constant shift over the mean return
     hier_ama_w: int = 20  # w of Eq. 3: window of training episode returns
-    hier_xi_mode: Optional[Literal["fix", "prioritized"]] = None  # xi: fix or Eq. 4 (default: Eq. 4 with PER)
+    hier_xi_mode: Optional[Literal["fix", "prioritized"]] = None  # xi: fix or Eq. 4 (None: Eq. 4 with --per, else fix)
     hier_xi: float = 0.5  # Z_xi: share of the batch sampled from B_hier (fix mode, and the start of prioritized)
     hier_xi_alpha: float = 0.95  # alpha_p of Eq. 4: how much prioritization is used
     hier_xi_min: float = 0.1  # lower clip of the prioritized xi
@@ -115,7 +115,7 @@ class Args:
     ise_w: int = 20  # w: window of training successes (self-paced, control)
     ise_psi_low: float = 0.2  # Psi_low of Eq. 5 (self-paced)
     ise_psi_high: float = 0.8  # Psi_high of Eq. 5 (self-paced)
-    ise_delta: Optional[float] = None  # delta: step of c (default: 0.05 self-paced, 0.01 control and control-adaptive)
+    ise_delta: Optional[float] = None  # delta: step of c (None: 0.05 self-paced, 0.01 control and control-adaptive)
     ise_psi: float = 0.8  # psi of Eq. 6: target training success rate (control)
     ise_psi_shift: float = 0.2  # Delta of Eq. 7: shift over the mean eval success rate (control-adaptive)
     ise_psi_max: float = 0.9  # psi_max of Eq. 7 (control-adaptive)
@@ -493,10 +493,18 @@ def eval_only(args, ckpt, actor, eval_env, success_key, rng, episode):
 
 class Run:
     """The run folder, owned by one process (an OS lock, freed when it dies, SIGKILL too), its logs and checkpoints.
-    A checkpoint is written at an episode end every --checkpoint-freq steps and on SIGINT / SIGTERM (then it exits)."""
+    A checkpoint is written at an episode end every --checkpoint-freq steps, on SIGINT / SIGTERM (then it exits) and
+    at the end of the run (its last state: --eval-only evaluates it)."""
 
     def __init__(self, args, ckpt, H):
         self.args, self.ckpt = args, ckpt
+        last_step = args.total_timesteps if args.stop_at is None else args.stop_at
+        if ckpt and ckpt["global_step"] > last_step:  # refused before the folder is touched
+            sys.exit(f"error: --stop-at {args.stop_at} is before the checkpoint's global_step={ckpt['global_step']}")
+        finished = os.path.join(os.path.dirname(os.path.abspath(args.resume or ".")), "summary.json")
+        if ckpt and ckpt["global_step"] == last_step and os.path.exists(finished):
+            sys.exit(f"error: --resume {args.resume!r}: its run finished at global_step={last_step}, nothing to "
+                     "train; evaluate it with --eval-only (a run cut by --stop-at goes on with a later --stop-at)")
         name = args.run_name or f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
         self.dir = base = os.path.dirname(os.path.abspath(args.resume)) if ckpt else os.path.join(args.runs_dir, name)
         named = bool(ckpt or args.run_name)
@@ -525,7 +533,8 @@ class Run:
                               f, indent=2)
             self.eval_file = open(os.path.join(self.dir, "eval.csv"), "w", newline="")
         except BlockingIOError:
-            sys.exit(f"error: the run folder {self.dir!r} is in use by pid {open(self.lock.name).read() or '?'}; "
+            holder = re.search(r"\d+", open(self.lock.name).read())
+            sys.exit(f"error: the run folder {self.dir!r} is in use by pid {holder.group() if holder else '?'}; "
                      "left untouched")
         except OSError as e:
             sys.exit(f"error: --runs-dir {args.runs_dir!r}: cannot write the run folder {self.dir!r} ({e.strerror})")
@@ -542,6 +551,8 @@ class Run:
         self.eval_csv = csv.writer(self.eval_file)
         self.eval_csv.writerows([["global_step", "success_rate", "mean_return", "mean_length"], *self.eval_rows])
         self.eval_file.flush()
+        if not ckpt:
+            print(f"run folder: {self.dir}", flush=True)
         self.bar = tqdm(total=args.total_timesteps, initial=self.start_step - 1, unit="step",
                         disable=not args.progress_bar)
 
@@ -558,6 +569,10 @@ class Run:
             stats.update(self.ckpt["stats"])
             curriculum.rng_state(env, rngs, self.ckpt["rng"])
             print(f"resumed {self.dir} at global_step={self.ckpt['global_step']}", flush=True)
+            if len(self.parts["episode"]):  # the end of a run cut inside an episode (--stop-at): a new one starts
+                print(f"the checkpoint ends {len(self.parts['episode'])} steps into an episode: that episode is "
+                      "dropped (never stored), the run goes on with a new one", flush=True)
+                self.parts["episode"].clear()
         self.last_ckpt_step = self.log_step = self.start_step - 1
         self.start_time = self.log_time = time.time()
         self.stop = []  # the signals received; the run checkpoints at the end of the episode
@@ -610,15 +625,11 @@ class Run:
         due = self.stop or self.args.checkpoint_freq and global_step - self.last_ckpt_step >= self.args.checkpoint_freq
         if not (episode_ended and due):
             return env, eval_env
-        torch.save({"args": {**vars(self.args), "algo": ALGO}, "global_step": global_step, "eval_rows": self.eval_rows,
-                    "stats": self.stats, "agent": {k: module.state_dict() for k, module in self.agent.items()},
-                    "parts": curriculum.plain({k: part.state_dict() for k, part in self.parts.items()}),
-                    "rng": curriculum.plain(curriculum.rng_state(env, self.rngs))}, self.ckpt_path + ".tmp")
-        os.replace(self.ckpt_path + ".tmp", self.ckpt_path)
-        self.last_ckpt_step = global_step
+        self.save(global_step, env)
         if self.stop:
             for f in (self.bar, self.writer, self.eval_file):
                 f.close()
+            self.free_lock(f"stopped on {signal.Signals(self.stop[0]).name} at global_step={global_step}, checkpointed")
             print(f"stopped at step {global_step}; resume with:\n  python {sys.argv[0]} --resume {self.ckpt_path}")
             sys.exit(128 + self.stop[0])
         state = curriculum.rng_state(env, self.rngs)
@@ -626,18 +637,42 @@ class Run:
         curriculum.rng_state(env, self.rngs, state)
         return env, eval_env
 
+    def save(self, global_step, env):
+        """checkpoint.pt, written to a temporary file and renamed: a crash during the write keeps the last good one."""
+        torch.save({"args": {**vars(self.args), "algo": ALGO}, "global_step": global_step, "eval_rows": self.eval_rows,
+                    "stats": self.stats, "agent": {k: module.state_dict() for k, module in self.agent.items()},
+                    "parts": curriculum.plain({k: part.state_dict() for k, part in self.parts.items()}),
+                    "rng": curriculum.plain(curriculum.rng_state(env, self.rngs))}, self.ckpt_path + ".tmp")
+        os.replace(self.ckpt_path + ".tmp", self.ckpt_path)
+        self.last_ckpt_step = global_step
+
+    def free_lock(self, how):
+        """Before the exit: run.lock says that its process ended, and how (the OS frees the lock at the exit)."""
+        self.lock.truncate(0)
+        print(f"free: pid {os.getpid()} {how}; a script running in this folder holds an OS lock on this file and "
+              "writes its pid here", file=self.lock, flush=True)
+
     def finish(self, last_step, env, eval_env):
-        """summary.json (null where no evaluation ran: strict JSON), --save-model's weights; everything closed."""
+        """summary.json (null where no evaluation ran: strict JSON), the checkpoint of the run's last state (unless
+        one was written at this step), --save-model's weights; everything closed; where they are, on stdout."""
         wall = time.time() - self.start_time
         with open(os.path.join(self.dir, "summary.json"), "w") as f:
             json.dump({"global_step": last_step, "best_success_rate": self.stats["best_eval"],
                        "last_success_rate": self.stats["last_eval"], "episodes": self.stats["ep_count"],
                        "wall_time_s": wall, "sps": (last_step - self.start_step + 1) / wall}, f, indent=2)
+        if self.last_ckpt_step != last_step:  # the last state, for --eval-only (and a cut run's later --stop-at)
+            self.save(last_step, env)
+        files = "eval.csv, summary.json, checkpoint.pt"
         if self.args.save_model:
             model = (self.agent["actor"].state_dict(), self.agent["qf"].state_dict())
             torch.save(model, os.path.join(self.dir, f"{self.args.exp_name}.cleanrl_model"))
+            files += f", {self.args.exp_name}.cleanrl_model"
         for f in (self.bar, self.eval_file, env, eval_env, self.writer):
             f.close()
+        self.free_lock(f"finished this run at global_step={last_step}")
+        print(f"finished at global_step={last_step}: {files} and the TensorBoard events are in {self.dir}\n"
+              f"evaluate its last policy with:\n  python {sys.argv[0]} --eval-only --resume {self.ckpt_path}",
+              flush=True)
 
 
 if __name__ == "__main__":

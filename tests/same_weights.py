@@ -6,7 +6,9 @@ code), with the old version checked out elsewhere (`git worktree add --detach ..
   python tests/same_weights.py ../old . [--scripts sac_hier.py td3_hier.py] [--work DIR] [-- flags]
 
 Checkpoints are compared by content, not bytes: numpy arrays and tensors by dtype, shape and bytes, the rest by ==.
-Entries only one version has (e.g. a new counter) are listed, not compared. Exit code 1 when anything differs.
+Entries only one version has (e.g. a new counter) are listed, not compared. A version that writes no checkpoint at
+the end of the run (before issue 58) ends on its last periodic one: the new version's is then the crash run's
+checkpoint when it was killed, the same step. Exit code 1 when anything differs.
 """
 import argparse
 import os
@@ -65,10 +67,15 @@ def same(a, b):
     return type(a) is type(b) and a == b
 
 
-def compare(dir_a, dir_b, label):
-    """Lines describing what differs between two run folders ([] when nothing does)."""
+def compare(dir_a, dir_b, label, earlier=None):
+    """Lines describing what differs between two run folders ([] when nothing does); `earlier`: another checkpoint
+    of dir_b's run, compared instead where dir_a's last checkpoint is at its step."""
     bad = []
     a, b = (checkpoint_leaves(os.path.join(d, "checkpoint.pt")) for d in (dir_a, dir_b))
+    if earlier and a["/global_step"] != b["/global_step"]:
+        b = checkpoint_leaves(earlier)
+        print(f"{label}: the old version's last checkpoint is at step {a['/global_step']}, the new one's at the end:"
+              f" compared with {earlier}")
     bad += [f"{label}: checkpoint{k} differs" for k in sorted(a.keys() & b.keys()) if not same(a[k], b[k])]
     only = sorted(a.keys() ^ b.keys())
     print(f"{label}: checkpoint step {a['/global_step']} vs {b['/global_step']}, {len(a.keys() & b.keys())} entries "
@@ -105,12 +112,14 @@ def main(argv=None):
         crash.send_signal(signal.SIGKILL)
         crash.communicate()
         ckpt = os.path.join(work, "crash", "checkpoint.pt")
+        killed = os.path.join(work, "checkpoint-at-the-kill.pt")
+        shutil.copyfile(ckpt, killed)  # the new version's last periodic checkpoint
         resumed = start(args.new, script, work, "crash", ["--resume", ckpt])
         for name, proc in runs.items():
             finish(proc, f"{script} {name}")
         finish(resumed, f"{script} resumed")
         print(f"{script}: killed after {KILL_AT}, resumed from {ckpt}")
-        bad += compare(os.path.join(work, "old"), os.path.join(work, "new"), f"{script} old vs new")
+        bad += compare(os.path.join(work, "old"), os.path.join(work, "new"), f"{script} old vs new", killed)
         bad += compare(os.path.join(work, "new"), os.path.join(work, "crash"), f"{script} new vs new crash-resumed")
     print("\n".join(bad) if bad else "identical: checkpoints, saved models and eval.csv")
     return 1 if bad else 0

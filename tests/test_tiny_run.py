@@ -2,10 +2,12 @@
 evaluates, checkpoints, and writes eval.csv, args.json and a strict-JSON summary.json."""
 import json
 import os
+import re
 import subprocess
 import sys
 
 import pytest
+import torch
 from conftest import ROOT, TINY, read_eval, run_script
 
 
@@ -21,7 +23,14 @@ def test_tiny_run(agent, tmp_path):
     assert "argv[" not in proc.stdout + proc.stderr  # pybullet's start-up noise is quieted
     summary = json.loads(open(os.path.join(run_dir, "summary.json")).read(), parse_constant=lambda c: 1 / 0)
     assert summary["global_step"] == 300 and 0.0 <= summary["best_success_rate"] <= 1.0
-    assert os.path.exists(os.path.join(run_dir, "checkpoint.pt"))
+    ckpt = os.path.join(run_dir, "checkpoint.pt")
+    assert torch.load(ckpt, weights_only=True)["global_step"] == 300  # the run's last state, written at its end
+    assert proc.stdout.startswith(f"run folder: {run_dir}\n")  # where it writes, first
+    assert proc.stdout.endswith(f"finished at global_step=300: eval.csv, summary.json, checkpoint.pt and the "
+                                f"TensorBoard events are in {run_dir}\nevaluate its last policy with:\n"
+                                f"  python {os.path.join(ROOT, agent)} --eval-only --resume {ckpt}\n")
+    with open(os.path.join(run_dir, "run.lock")) as f:  # no pid that reads as a live process
+        assert re.match(r"free: pid \d+ finished this run at global_step=300; ", f.read())
 
 
 def test_eval_freq_beyond_the_budget_evaluates_at_the_end(agent, tmp_path):

@@ -114,12 +114,11 @@ class Run:
             for f in glob.glob(os.path.join(glob.escape(self.run_dir), path)):
                 os.remove(f)
 
-    def prepare(self, state, here=True):
-        """Before a launch: a fresh run's folder cleared (clear_partial), config.json written (here=False: the run
-        is launched elsewhere, from a printed command, so config.json gets no machine entry)."""
+    def prepare(self, state):
+        """Before a launch: a fresh run's folder cleared (clear_partial), config.json written."""
         if state == "fresh":
             self.clear_partial()
-        write_config(self, here)
+        write_config(self)
 
     def argv(self, state):
         return list(self.command) + (["--resume", self.checkpoint] if state == "resume" else [])
@@ -535,7 +534,7 @@ def parse_args(argv=None):
     p.add_argument("--python", default=sys.executable, help="interpreter of the runs (default: this one)")
     p.add_argument("--script-dir", default=ROOT, help="where the scripts are (default: the project root)")
     p.add_argument("--term-timeout", type=float, default=120.0, help="seconds for SIGTERM-ed runs to checkpoint")
-    p.add_argument("--print-commands", action="store_true", help="print a shell command per unfinished run, only")
+    p.add_argument("--print-commands", action="store_true", help="print a command per unfinished run and nothing else")
     p.add_argument("--dry-run", action="store_true", help="list what would run, resume or be skipped")
     p.add_argument("--ray", metavar="ADDRESS", help="run on a Ray cluster: auto, host:port, or local (a Ray here)")
     p.add_argument("--ray-retries", type=int, help="tries again of a run whose Ray worker or node died (default 3)")
@@ -558,13 +557,35 @@ def parse_args(argv=None):
     return p, args
 
 
-def grid_from_args(args):
+def grid_of(args):
     """The preset's grid (or the paper budget) with the given flags on top."""
     grid = PRESETS[args.preset] if args.preset else {"scripts": ["sac_hier.py"], **PAPER_BUDGET}
     keys = ("scripts", "env_ids", "configs", "seeds", "total_timesteps", "eval_freq", "eval_episodes")
-    grid = {k: getattr(args, k) if getattr(args, k) is not None else grid.get(k) for k in keys}
+    return {k: getattr(args, k) if getattr(args, k) is not None else grid.get(k) for k in keys}
+
+
+def grid_from_args(args):
+    """The runs of the grid of the flags."""
     extra = shlex.split(args.extra)
-    return expand(grid, args.results, args.python, args.script_dir, args.checkpoint_freq, extra)
+    return expand(grid_of(args), args.results, args.python, args.script_dir, args.checkpoint_freq, extra)
+
+
+def alone(run, args):
+    """--print-commands: the command of this runner for `run` alone, with absolute paths. Where it is started, it
+    reads the run's folder (skips a finished run or one running elsewhere, resumes from a checkpoint), writes
+    config.json (with that machine) and runs the script, as this runner does for each run of its grid."""
+    grid = grid_of(args)
+    argv = [sys.executable, os.path.abspath(__file__), "--scripts", run.script, "--env-ids", run.env_id, "--configs",
+            run.config.label, "--seeds", str(run.seed)]
+    for key in ("total_timesteps", "eval_freq", "eval_episodes"):
+        argv.append(f"--{key.replace('_', '-')}={grid[key]}")
+    if args.checkpoint_freq is not None:
+        argv.append(f"--checkpoint-freq={args.checkpoint_freq}")
+    if args.extra:
+        argv.append(f"--extra={args.extra}")  # one token with =: a value that starts with -- stays a value
+    argv += ["--python", args.python, "--results", os.path.abspath(args.results), "--term-timeout",
+             str(args.term_timeout)]
+    return shlex.join(argv)
 
 
 def list_presets():
@@ -662,11 +683,9 @@ def main(argv=None):
             why = "its state is used as it is: use another --results folder for another budget"
             print(f"warning: {run.name} was set up with another command (see its config.json); {why}", file=sys.stderr)
     todo = [run for run in runs if states[run] in ("resume", "fresh")]
-    if args.print_commands:
+    if args.print_commands:  # reads the run folders and writes nothing: each command prepares its run itself
         for run in todo:
-            if not args.dry_run:
-                run.prepare(states[run], here=False)
-            print(shlex.join(["env", "OMP_NUM_THREADS=1", "MKL_NUM_THREADS=1", *run.argv(states[run])]))
+            print(alone(run, args))
         return 0
     counts = collections.Counter(states.values())
     plan = (f"{counts['fresh']} to run, {counts['resume']} to resume, {counts['done']} finished (skipped), "

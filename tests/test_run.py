@@ -223,7 +223,7 @@ def test_extra_may_not_set_runner_flags(tmp_path, capsys):
         assert message in capsys.readouterr().err
 
 
-def test_print_commands_parse_back_to_the_argv(tmp_path, capsys):
+def test_print_commands_parse_back_to_the_run_and_write_nothing(tmp_path, capsys):
     results = tmp_path / "res"
     argv = shlex.split("--env-ids PandaSlide-v3 --configs 'HiER+ [HER]' Baseline --seeds 7 --total-timesteps 3000")
     argv += shlex.split("--eval-freq 1000 --eval-episodes 5 --checkpoint-freq 1000 --python /usr/bin/python3")
@@ -232,56 +232,60 @@ def test_print_commands_parse_back_to_the_argv(tmp_path, capsys):
     assert rc == 0
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 2
+    assert not results.exists()  # a print: no run folder, no config.json
+    grid = run.grid_from_args(run.parse_args(argv)[1])
+    for line, expected in zip(lines, grid):
+        # each line is run.py for its run alone: parsed back, the same run with the same script command
+        words = shlex.split(line)
+        assert words[:2] == [sys.executable, os.path.join(ROOT, "benchmarks", "run.py")]
+        assert "--print-commands" not in words
+        [again] = run.grid_from_args(run.parse_args(words[2:])[1])
+        assert again == expected
     name = "sac_hier__PandaSlide-v3__hierplus_her__s7"
-    assert shlex.split(lines[0]) == [
-        "env",
-        "OMP_NUM_THREADS=1",
-        "MKL_NUM_THREADS=1",
-        "/usr/bin/python3",
-        os.path.join(ROOT, "sac_hier.py"),
-        "--env-id",
-        "PandaSlide-v3",
-        "--seed",
-        "7",
-        "--total-timesteps",
-        "3000",
-        "--eval-freq",
-        "1000",
-        "--eval-episodes",
-        "5",
-        "--her",
-        "--no-per",
-        "--hier",
-        "--ise",
-        "self-paced",
-        "--checkpoint-freq",
-        "1000",
-        "--runs-dir",
-        str(results),
-        "--run-name",
-        name,
-        "--threads",
-        "1",
-        "--learning-starts",
-        "500",
-        "--buffer-size",
-        "100 000",
-    ]
-    assert shlex.split(lines[1])[15:19] == ["--no-her", "--no-per", "--no-hier", "--ise"]
-    saved = json.load(open(results / name / "config.json"))
-    assert saved["config"] == "HiER+ [HER]" and saved["script"] == "sac_hier.py" and saved["seed"] == 7
-    assert saved["command"] == shlex.split(lines[0])[3:]
-    assert saved["machines"] == []  # printed commands run elsewhere: no machine is known here
+    assert grid[0].name == name and grid[0].command[-4:] == ("--learning-starts", "500", "--buffer-size", "100 000")
+    assert grid[0].command[:2] == ("/usr/bin/python3", os.path.join(ROOT, "sac_hier.py"))
 
-    # a finished run is left out, a checkpointed one resumes
+    # a finished run is left out; a checkpointed one is printed (its command resumes it where it starts)
+    (results / name).mkdir(parents=True)
     (results / name / "summary.json").write_text("{}")
     other = results / "sac_hier__PandaSlide-v3__baseline__s7"
+    other.mkdir()
     (other / "checkpoint.pt").write_text("x")
+    before = sorted(str(p) for p in results.rglob("*"))
     run.main(argv)
     captured = capsys.readouterr()
     lines = captured.out.splitlines()
-    assert len(lines) == 1 and shlex.split(lines[0])[-2:] == ["--resume", str(other / "checkpoint.pt")]
-    assert captured.err == ""  # same command as before: no warning
+    assert len(lines) == 1
+    [again] = run.grid_from_args(run.parse_args(shlex.split(lines[0])[2:])[1])
+    assert again.name == other.name and again.state() == "resume"
+    assert sorted(str(p) for p in results.rglob("*")) == before  # still nothing written
+    assert captured.err == ""
+
+
+FAKE_RUN = """import json, os, sys
+argv = sys.argv[1:]
+run_dir = os.path.join(argv[argv.index("--runs-dir") + 1], argv[argv.index("--run-name") + 1])
+os.makedirs(run_dir, exist_ok=True)
+print("global_step=10", flush=True)
+open(os.path.join(run_dir, "summary.json"), "w").write("{}")
+"""
+
+
+def test_a_printed_command_prepares_and_runs_its_run_where_it_starts(tmp_path, capsys):
+    """The printed line, run: config.json with this machine, the script's output in stdout.log, summary.json."""
+    (tmp_path / "fake.py").write_text(FAKE_RUN)
+    argv = ["--scripts", "fake.py", "--script-dir", str(tmp_path), "--env-ids", "E-v0", "--configs", "HiER+ [HER]",
+            "--seeds", "2", "--total-timesteps", "100", "--results", str(tmp_path / "res"), "--print-commands"]
+    assert run.main(argv) == 0
+    [line] = capsys.readouterr().out.splitlines()
+    assert not (tmp_path / "res").exists()
+    proc = subprocess.run(shlex.split(line), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    [one] = run.grid_from_args(run.parse_args(argv)[1])
+    assert one.state() == "done" and "global_step=10" in open(os.path.join(one.run_dir, "stdout.log")).read()
+    config = json.load(open(os.path.join(one.run_dir, "config.json")))
+    assert config["config"] == "HiER+ [HER]" and config["seed"] == 2 and len(config["machines"]) == 1
+    assert run.main(argv) == 0 and capsys.readouterr().out == ""  # finished: no line any more
 
 
 def test_relative_results_become_absolute(tmp_path, capsys, monkeypatch):
@@ -289,8 +293,9 @@ def test_relative_results_become_absolute(tmp_path, capsys, monkeypatch):
     run.main(["--preset", "smoke", "--results", "rel", "--print-commands", "--dry-run"])
     for line in capsys.readouterr().out.splitlines():
         argv = shlex.split(line)
-        assert os.path.isabs(argv[3]) and os.path.isabs(argv[4])
-        assert argv[argv.index("--runs-dir") + 1] == str(tmp_path / "rel")
+        assert os.path.isabs(argv[0]) and os.path.isabs(argv[1])
+        assert argv[argv.index("--results") + 1] == str(tmp_path / "rel")
+        assert os.path.isabs(argv[argv.index("--scripts") + 1])
     assert not (tmp_path / "rel").exists()  # --dry-run writes nothing
 
 

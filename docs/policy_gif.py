@@ -1,7 +1,7 @@
 """The README's GIF: a few evaluation episodes of a trained policy, recorded by the agent script itself
 (`--resume <checkpoint.pt> --eval-only --capture-video`, deterministic actions at c = 1) and joined into one GIF.
 
-    pip install moviepy
+    pip install 'moviepy>=2'
     python docs/policy_gif.py <run folder>/checkpoint.pt --episodes 3 --out docs/figures/policy.gif
 
 A checkpoint of the older format (commit 59e5a4a and earlier: numpy arrays inside, e.g. the Table 3 grid's) is
@@ -56,7 +56,10 @@ def main():
     parser.add_argument("--width", type=int, default=320, help="width of the GIF in pixels")
     parser.add_argument("--fps", type=int, default=12, help="frames per second of the GIF")
     args = parser.parse_args()
-    from moviepy import VideoFileClip, concatenate_videoclips
+    try:  # moviepy 2: its top-level names (1.x has them in moviepy.editor)
+        from moviepy import VideoFileClip, concatenate_videoclips
+    except ImportError:
+        sys.exit("error: docs/policy_gif.py needs moviepy 2 (pip install 'moviepy>=2')")
 
     with tempfile.TemporaryDirectory() as scratch:
         ckpt = args.checkpoint

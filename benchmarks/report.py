@@ -521,7 +521,8 @@ def render_front(summary, image_prefix=None):
     image = functools.partial(_image, image_prefix)
     out = [f"Score of a run: its **{what}** evaluation success rate; IQM and mean over runs with 95% stratified"
            f"-bootstrap CIs (rliable, {proto['reps']} reps, seed {proto['seed']}). Paper: IQM of {PAPER_SEEDS} runs at"
-           f" {PAPER_STEPS:,} steps (Tables 4, 6, 7, 9); inside our CI: not tested on one run.", ""]
+           f" {PAPER_STEPS:,} steps (Tables 4, 6, 7, 9). Paper inside our CI: the paper's IQM lies in our 95% CI"
+           " (a config with one run has no CI: \"one run\").", ""]
     for env in summary["envs_order"]:
         m, pc = summary["matched"].get(env), summary["paper_comparison"][env]
         t, r = (m["table"] if m else summary["envs"][env]), pc["rows"]

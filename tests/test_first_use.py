@@ -67,7 +67,7 @@ def test_policy_gif_without_moviepy_is_a_one_line_error(tmp_path):
 
 
 def help_entries(text):
-    """{flag: its help text on one line} of a tyro --help (flags and docs in boxes, long names on a line of their own)."""
+    """{flag: its help text on one line} of a tyro --help (boxed flags and docs; a long name on a line of its own)."""
     entries, flag = {}, None
     for line in text.splitlines():
         line = re.sub(r"[│╭╮╰╯─|]", " ", line).strip()  # the box, drawn in Unicode or ASCII

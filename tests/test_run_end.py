@@ -38,8 +38,9 @@ def test_a_short_run_ends_with_its_checkpoint_and_the_command_that_evaluates_it(
 
 
 def test_a_run_cut_inside_an_episode_goes_on_with_a_new_one(tmp_path):
-    """No success ends an episode here, so PandaReach's episodes are 50 steps: --stop-at 220 cuts one at 20 steps."""
-    flags = REACH + ["--no-success-ends-episode"]
+    """A Fetch task ends an episode only at its time limit without --success-ends-episode (panda-gym's own rule ends
+    one on success), so FetchReach's episodes are 50 steps here: --stop-at 220 cuts one at 20 steps."""
+    flags = TINY + ["--env-id", "FetchReach-v4", "--hier", "--no-success-ends-episode"]
     proc, run_dir = run_script("sac_hier.py", flags + ["--stop-at", "220"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     ckpt = os.path.join(run_dir, "checkpoint.pt")

@@ -190,60 +190,50 @@ FIDELITY = os.path.join(ROOT, "docs", "fidelity.md")
 
 
 def test_readme_results_prose_is_the_generated_blocks():
-    """The README's Results prose paraphrases the results block below it and fidelity.md's generated blocks: each
-    number it quotes is the block's, rounded."""
+    """The README's Results verdict paraphrases the results block below it and fidelity.md's generated blocks: each
+    number it quotes is the block's, rounded, and each comparison it states holds there."""
     text = prose_outside_blocks(README)
     results = tables(block(README, "results"))
     side = tables(block(FIDELITY, "side-by-side"))
-    study, late = tables(block(FIDELITY, "fidelity-slide-hier")), tables(block(FIDELITY, "fidelity-slide-hier-5e5"))
+    late = tables(block(FIDELITY, "fidelity-slide-hier-5e5"))
 
     def ours(env, config, column="IQM (best) [95% CI]"):
         return number(row(results, **{"###": env, "Config": config})[column])
 
-    hier_slide, hier_pnp = ("PandaSlide-v3", "HiER [HER]"), ("PandaPickAndPlace-v3", "HiER [HER]")
-    quoted = claim(text, r"\((\d\.\d+) against (\d\.\d+) on PandaSlide-v3, (\d\.\d+) against (\d\.\d+) on "
-                         r"PandaPickAndPlace-v3 with (\d) runs so far\)")
-    sources = [ours(*hier_slide), ours(*hier_slide, "Paper IQM"), ours(*hier_pnp), ours(*hier_pnp, "Paper IQM"),
-               ours(*hier_pnp, "Seeds")]
-    assert all(agrees(q, s) for q, s in zip(quoted, sources)), (quoted, sources)
-    quoted = claim(text, r"Slide's Baseline \[HER\] \((\d\.\d+) against (\d\.\d+)\)")
-    sources = [ours("PandaSlide-v3", "Baseline [HER]"), ours("PandaSlide-v3", "Baseline [HER]", "Paper IQM")]
-    assert all(agrees(q, s) for q, s in zip(quoted, sources)), (quoted, sources)
-    n, iqm = claim(text, r"the authors' code's (\w+) runs at 5e5 lie on both sides of ours \([^)]*; IQM (\d\.\d+)\)")
-    theirs = row(side, env="PandaSlide-v3", config="HiER [HER]", code="authors' code", budget="500,000")
-    assert WORDS[n] == number(theirs["runs"]) and agrees(iqm, number(theirs["IQM of best success [95% CI]"]))
-    n, paper = claim(text, r"so with (\d) runs their code too lies below the paper's (\d\.\d+)")
-    assert int(n) == number(theirs["runs"]) and agrees(paper, ours(*hier_slide, "Paper IQM"))
-    assert number(theirs["IQM of best success [95% CI]"]) < float(paper)
-    quoted = claim(text, r"\(IQM (\d\.\d+) against (\d\.\d+), probability of improvement below\)")
-    sources = [ours(*hier_slide), ours("PandaSlide-v3", "HiER [HER] [hier-include-eval=false]")]
-    assert all(agrees(q, s) for q, s in zip(quoted, sources)), (quoted, sources)
-    p_best, p_mw = "P(X > Y), best success [95% CI]", "one-sided Mann-Whitney p, best"
-
-    pair = row(study, **{"X > Y": "authors' code > ours"})
-    (runs,) = claim(text, r"A controlled experiment to 1e5 steps, (\d) runs each of ours")
-    assert all(r["runs X / Y"] == f"{runs} / {runs}" for r in study if "X > Y" in r), runs
-    quoted = claim(text, r"probability of improvement (\d\.\d+) on best success, one-sided Mann-Whitney "
-                         r"p = (\d\.\d+)\)")
-    assert agrees(quoted[0], number(pair[p_best])) and agrees(quoted[1], number(pair[p_mw])), (quoted, pair)
-    pair = row(late, budget="310,000", **{"X > Y": "authors' code > ours"})
-    runs, *quoted = claim(text, r"at 3\.1e5 steps with (\d) runs of each code \(probability of improvement (\d\.\d+), "
-                                r"p = (\d\.\d+)\)")
-    assert pair["runs X / Y"] == f"{runs} / {runs}" and agrees(quoted[0], number(pair[p_best]))
-    assert agrees(quoted[1], number(pair[p_mw])), (quoted, pair)
-    pair = row(late, budget="500,000", **{"X > Y": "authors' code > ours"})
-    n_theirs, n_ours, *quoted = claim(text, r"at 5e5 with (\d) runs of theirs against (\d) of ours \((\d\.\d+), "
-                                            r"p = (\d\.\d+)\)")
-    assert pair["runs X / Y"] == f"{n_theirs} / {n_ours}" and agrees(quoted[0], number(pair[p_best]))
-    assert agrees(quoted[1], number(pair[p_mw])), (quoted, pair)
-
-    # "The paper's order (HiER+ > HiER > Baseline [HER]) holds on both envs, and HiER+ [HER] matches or beats the
-    # paper's IQM": every pair agrees, and HiER+ [HER]'s IQM is at least the paper's on each env
-    assert "The paper's order (HiER+ > HiER > Baseline [HER]) holds on both envs" in text
+    # "The paper's order, HiER+ [HER] > HiER [HER] > Baseline [HER], holds on both envs": every pair agrees
+    assert "The paper's order, HiER+ [HER] > HiER [HER] > Baseline [HER], holds on both envs" in text
     orderings = re.findall(r"(\d) agree, (\d) disagree", block(README, "results"))
-    assert orderings and all(d == "0" for _, d in orderings)
-    for env in ("PandaSlide-v3", "PandaPickAndPlace-v3"):
-        assert ours(env, "HiER+ [HER]") >= ours(env, "HiER+ [HER]", "Paper IQM") - 0.005, env
+    assert len(orderings) == 2 and all(d == "0" for _, d in orderings)
+    envs = ("PandaSlide-v3", "PandaPickAndPlace-v3")
+    quoted = claim(text, r"reaches or passes the paper's IQM: (\d\.\d+) against (\d\.\d+) on PandaSlide-v3, "
+                         r"(\d\.\d+) against (\d\.\d+) on PandaPickAndPlace-v3\.")
+    sources = [ours(env, "HiER+ [HER]", column) for env in envs for column in ("IQM (best) [95% CI]", "Paper IQM")]
+    assert all(agrees(q, s) for q, s in zip(quoted, sources)), (quoted, sources)
+    assert all(ours(env, "HiER+ [HER]") >= ours(env, "HiER+ [HER]", "Paper IQM") for env in envs)
+    quoted = claim(text, r"HiER \[HER\] lies below the paper's IQM \((\d\.\d+) against (\d\.\d+), (\d\.\d+) against "
+                         r"(\d\.\d+)\)")
+    sources = [ours(env, "HiER [HER]", column) for env in envs for column in ("IQM (best) [95% CI]", "Paper IQM")]
+    assert all(agrees(q, s) for q, s in zip(quoted, sources)), (quoted, sources)
+    assert all(ours(env, "HiER [HER]") < ours(env, "HiER [HER]", "Paper IQM") for env in envs)
+
+    # the authors' code's HiER [HER] on PandaSlide-v3 at 5e5: below the paper too, and not ahead of ours
+    iqm, n = claim(text, r"so does the authors' own code's HiER \[HER\], (\d\.\d+) over its (\d) runs to 5e5 steps, "
+                         r"not ahead of ours")
+    theirs = row(side, env="PandaSlide-v3", config="HiER [HER]", code="authors' code", budget="500,000")
+    assert int(n) == number(theirs["runs"]) and agrees(iqm, number(theirs["IQM of best success [95% CI]"]))
+    assert number(theirs["IQM of best success [95% CI]"]) < ours("PandaSlide-v3", "HiER [HER]", "Paper IQM")
+    pair = row(late, budget="500,000", **{"X > Y": "authors' code > ours"})
+    assert number(pair["one-sided Mann-Whitney p, best"]) > 0.05, pair
+
+    # "Unfinished": the runs per config at 5e5 on PandaPickAndPlace-v3, and where seed 3 stands
+    (n,) = claim(text, r"PandaPickAndPlace-v3 has (\d) runs of each config at 5e5 steps")
+    configs = ("Baseline [HER]", "HiER [HER]", "HiER+ [HER]")
+    assert {ours("PandaPickAndPlace-v3", c, "Seeds") for c in configs} == {int(n)}
+    (reached,) = claim(text, r"of seed 3, Baseline \[HER\] has reached (\d)e5 and HiER and HiER\+ have not started")
+    assert f"Baseline [HER] seed 3 ({int(reached) * 100_000:,} steps)" in block(README, "results")
+    grid = os.path.join(ROOT, "benchmarks", "results", "table3")
+    assert [c for c in ("hier_her", "hierplus_her") if os.path.exists(os.path.join(
+        grid, f"sac_hier__PandaPickAndPlace-v3__{c}__s3"))] == []
 
 
 def table3_sps():

@@ -664,13 +664,15 @@ class Run:
 
     def finish(self, last_step, env, eval_env):
         """summary.json (null where no evaluation ran: strict JSON), the checkpoint of the run's last state (unless
-        one was written at this step), --save-model's weights; everything closed; where they are, on stdout."""
+        one was written at this step, or --stop-at cut the run and a checkpoint exists: a later --stop-at goes on
+        from it bit for bit), --save-model's weights; everything closed; where they are, on stdout."""
         wall = time.time() - self.start_time
         with open(os.path.join(self.dir, "summary.json"), "w") as f:
             json.dump({"global_step": last_step, "best_success_rate": self.stats["best_eval"],
                        "last_success_rate": self.stats["last_eval"], "episodes": self.stats["ep_count"],
                        "wall_time_s": wall, "sps": (last_step - self.start_step + 1) / wall}, f, indent=2)
-        if self.last_ckpt_step != last_step:  # the last state, for --eval-only (and a cut run's later --stop-at)
+        kept = last_step < self.args.total_timesteps and os.path.exists(self.ckpt_path)  # cut by --stop-at
+        if self.last_ckpt_step != last_step and not kept:  # the last state, for --eval-only
             self.save(last_step, env)
         files = "eval.csv, summary.json, checkpoint.pt"
         if self.args.save_model:
@@ -681,7 +683,8 @@ class Run:
             f.close()
         self.free_lock(f"finished this run at global_step={last_step}")
         print(f"finished at global_step={last_step}: {files} and the TensorBoard events are in {self.dir}\n"
-              f"evaluate its last policy with:\n  python {sys.argv[0]} --eval-only --resume {self.ckpt_path}",
+              f"evaluate {'the policy of its last checkpoint' if kept else 'its last policy'} with:\n"
+              f"  python {sys.argv[0]} --eval-only --resume {self.ckpt_path}",
               flush=True)
 
 

@@ -1,5 +1,6 @@
 """The end of a run: whatever --checkpoint-freq, its last state is checkpoint.pt, and the command it prints at its
-end evaluates it; a finished run is not resumed; a run cut inside an episode by --stop-at goes on from its end."""
+end evaluates it; a finished run is not resumed; a run cut by --stop-at goes on bit for bit from its last periodic
+checkpoint, or, with none, from its end."""
 import os
 import re
 import shlex
@@ -58,3 +59,28 @@ def test_a_run_cut_inside_an_episode_goes_on_with_a_new_one(tmp_path):
     # the episodes ended at 50, ..., 200; the new one ran 221-270, the last 271-300 is cut by the end
     assert end["global_step"] == 300 and [saved["stats"]["ep_count"], end["stats"]["ep_count"]] == [4, 5]
     assert end["parts"]["episode"]["n"] == 30
+
+
+def test_a_run_cut_after_a_periodic_checkpoint_goes_on_bit_for_bit(tmp_path):
+    """--stop-at keeps the last periodic checkpoint (an episode end) rather than writing the cut state over it, so
+    a later --stop-at gives the eval.csv and the weights of the run that was never cut."""
+    flags = TINY + ["--env-id", "FetchReach-v4", "--hier", "--no-success-ends-episode", "--checkpoint-freq", "100"]
+    (tmp_path / "whole").mkdir()
+    (tmp_path / "cut").mkdir()
+    whole, whole_dir = run_script("sac_hier.py", flags, tmp_path / "whole")
+    assert whole.returncode == 0, whole.stderr[-3000:]
+    cut, cut_dir = run_script("sac_hier.py", flags + ["--stop-at", "220"], tmp_path / "cut")
+    assert cut.returncode == 0, cut.stderr[-3000:]
+    ckpt = os.path.join(cut_dir, "checkpoint.pt")
+    assert torch.load(ckpt, weights_only=True)["global_step"] == 200  # the episode end after 200 steps, kept
+    assert "evaluate the policy of its last checkpoint with:" in cut.stdout
+    later, _ = run_script("sac_hier.py", ["--resume", ckpt, "--stop-at", "300"], tmp_path / "cut", run_name="unused")
+    assert later.returncode == 0, later.stderr[-3000:]
+    assert "dropped" not in later.stdout
+    assert read_eval(cut_dir) == read_eval(whole_dir)
+    a = torch.load(os.path.join(whole_dir, "checkpoint.pt"), weights_only=True)["agent"]
+    b = torch.load(ckpt, weights_only=True)["agent"]
+    for net in a:
+        for k, v in a[net].items():
+            if torch.is_tensor(v):
+                assert torch.equal(v, b[net][k]), (net, k)

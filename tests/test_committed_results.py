@@ -143,6 +143,35 @@ def test_study_runs_name_their_code_seed_and_patch():
                                                                                        "patch.diff")).read(), path
 
 
+# the side by side studies of the paths other than SAC on panda-gym (docs/fidelity.md, its first table): each
+# arm's runs to 1e5 steps with the T = 5e5 schedules, every one naming its code, commit and seed
+PATH_STUDIES = {"fidelity-td3-push-hierplus": ("HiER+", "PandaPush-v3", "td3_hier.py"),
+                "fidelity-fetch-push-hier": ("HiER [HER]", "FetchPush-v4", "sac_hier.py"),
+                "fidelity-maze-s-hier": ("HiER [HER]", "PointMaze-S-v3", "sac_hier.py")}
+
+
+@pytest.mark.parametrize("study", [s for s in PATH_STUDIES if os.path.isdir(os.path.join(ROOT, "benchmarks",
+                                                                                      "results", s))])
+def test_path_study_runs_name_their_code_commit_and_seed(study):
+    config_name, env_id, script = PATH_STUDIES[study]
+    paths = glob.glob(os.path.join(ROOT, "benchmarks", "results", study, "*", "*", "config.json"))
+    assert {"authors", "ours"} <= {os.path.basename(os.path.dirname(os.path.dirname(p))) for p in paths}
+    for path in paths:
+        config, d = json.load(open(path)), os.path.dirname(path)
+        assert (config["config"], config["env_id"]) == (config_name, env_id), path
+        assert isinstance(config["seed"], int), path
+        rows = open(os.path.join(d, "eval.csv")).read().split()[1:]
+        steps = [int(line.split(",")[0]) for line in rows]
+        assert steps == list(range(10_000, 100_001, 10_000)), path  # every evaluation, to the cut at 1e5
+        assert all(0.0 <= float(line.split(",")[1]) <= 1.0 for line in rows), path
+        if os.path.basename(os.path.dirname(d)) == "authors":
+            assert "493a387" in config["code"] and os.path.isfile(os.path.join(d, "config.yaml")), path
+            continue
+        assert config["script"] == script, path
+        assert all(len(commit.split()[0]) == 40 for commit in config["commits"]), path
+        assert json.load(open(os.path.join(d, "args.json")))["stop_at"] == 100_000, path
+
+
 def test_study_command_reads_the_three_arms():
     assert [(name, f"{STUDY}/{arm}") for arm, name in ARMS.items()] == side_sources(study_command())[:3]
 

@@ -577,8 +577,7 @@ def alone(run, args):
     grid = grid_of(args)
     argv = [sys.executable, os.path.abspath(__file__), "--scripts", run.script, "--env-ids", run.env_id, "--configs",
             run.config.label, "--seeds", str(run.seed)]
-    for key in ("total_timesteps", "eval_freq", "eval_episodes"):
-        argv.append(f"--{key.replace('_', '-')}={grid[key]}")
+    argv += [f"--{key.replace('_', '-')}={grid[key]}" for key in ("total_timesteps", "eval_freq", "eval_episodes")]
     if args.checkpoint_freq is not None:
         argv.append(f"--checkpoint-freq={args.checkpoint_freq}")
     if args.extra:

@@ -2,11 +2,9 @@
 
     python benchmarks/sb3_sac_her.py --env-id PandaSlide-v3 --total-timesteps 3000 --log-freq 250 --threads 1
 
-The hyperparameters are sac_hier.py's Args defaults (gamma as the script resolves it for the env), mapped onto SB3's
-names by hyperparameters(). One exception: SB3 acts at random until its learning starts, so --learning-starts
-defaults to throughput.py's LEARNING_STARTS (1,000), the step at which throughput.py starts ours learning and their
-random steps end; sac_hier.py's own default is 100. Prints ``global_step=N SPS=S`` every --log-freq env steps, as
-the scripts do.
+The hyperparameters are sac_hier.py's Args defaults (gamma resolved for the env), in SB3's names (hyperparameters()),
+but for --learning-starts: SB3 acts at random until then, so it defaults to throughput.py's LEARNING_STARTS, where
+throughput.py starts ours learning (sac_hier.py's own is 100). Prints ``global_step=N SPS=S`` every --log-freq steps.
 """
 
 import argparse

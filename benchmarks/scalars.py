@@ -40,8 +40,7 @@ def scalar_events(path):
 
 
 def events(paths):
-    """{tag: {step: value}} of every scalar under ``paths`` (each read by scalar_events); where they overlap (the
-    starts of a resumed run of the authors' code), the later path wins."""
+    """{tag: {step: value}} of every scalar under ``paths``; where they overlap (a resumed run), the later wins."""
     out = {}
     for path in sorted(paths, key=os.path.getmtime):
         for tag, points in scalar_events(path).items():

@@ -4,9 +4,8 @@ authors' code, as steps/s and as a share of this machine's floor.
     python benchmarks/throughput.py --quick    # ~15 min; python benchmarks/throughput.py: ~60 min (--out: the JSON)
     python benchmarks/throughput.py --sharing  # ~25 min: the thread default when runs or other processes share cores
 
-What it runs, the two modes (all-cores, two-runs), how steps/s are measured and what the floor is; what --sharing
-runs (alone, together, staggered, busy, each with the default threads and the settings it is measured against):
-docs/speed.md.
+What it runs (all-cores and two-runs modes; --sharing's scenarios and settings), how steps/s are measured and what
+the floor is: docs/speed.md.
 """
 
 import argparse
@@ -97,9 +96,8 @@ def run(name, steps, mode, authors=None):
 
 
 def rate(marks, t0, t1):
-    """Steps/s of one run between times t0 and t1 from its (time, global_step, threads) marks, the marks it rests on
-    and the threads its update phases used there; with fewer than two marks inside, the bound one more update phase
-    would give (steps/s below it)."""
+    """Steps/s of one run between t0 and t1 from its (time, global_step, threads) marks, how many it rests on, and the
+    threads of those phases; with fewer than two marks inside, the bound one more phase gives (steps/s below it)."""
     inside = [(t, step, n) for t, step, n in marks if t0 <= t <= t1]
     threads = [n for _, _, n in inside]
     if len(inside) < 2:
@@ -149,9 +147,8 @@ def read_marks(stream, marks):
 
 
 def sharing(settings, scenarios, window, rounds):
-    """--sharing: each scenario's runs with each setting, the settings alternated in each round; steps/s per run
-    and the machine's total (the median over the rounds), and the targets: the default against the setting each is
-    measured against."""
+    """--sharing: each scenario's runs with each setting, alternated in each round; steps/s per run, the machine's
+    total (median over the rounds), and the targets: the default against the setting each is measured against."""
     out = {}
     for scenario in scenarios:
         out[scenario] = {setting: {"rounds": []} for setting in settings}

@@ -177,6 +177,18 @@ def test_path_study_runs_name_their_code_commit_and_seed(study):
     assert len(run_labels) == 1, run_labels
 
 
+FINISHED_PATH_STUDIES = ["fidelity-td3-push-hierplus"]  # a study joins when docs/fidelity.md gives its verdict
+
+
+@pytest.mark.parametrize("study", FINISHED_PATH_STUDIES)
+def test_finished_path_study_has_four_runs_with_scalars_per_arm(study):
+    for arm in ("authors", "ours"):
+        runs = glob.glob(os.path.join(ROOT, "benchmarks", "results", study, arm, "*", "eval.csv"))
+        assert len(runs) >= 4, (study, arm, runs)
+        assert all(os.path.isfile(os.path.join(os.path.dirname(r), "scalars.csv")) for r in runs), (study, arm)
+    assert f"<!-- {study}:start -->" in open(os.path.join(ROOT, "docs", "fidelity.md")).read()
+
+
 def test_study_command_reads_the_three_arms():
     assert [(name, f"{STUDY}/{arm}") for arm, name in ARMS.items()] == side_sources(study_command())[:3]
 

@@ -401,8 +401,8 @@ class RayBackend:
 # ----------------------------------------------------------------------------- progress
 
 
-def total_steps(run):
-    return int(run.command[run.command.index("--total-timesteps") + 1])
+def total_steps(run):  # a --stop-at in --extra ends the run there, before its schedules' --total-timesteps
+    return int(run.command[run.command.index("--stop-at" if "--stop-at" in run.command else "--total-timesteps") + 1])
 
 
 def steps_done(run):

@@ -603,6 +603,14 @@ STEPS = textwrap.dedent("""
 """)
 
 
+def test_progress_counts_a_run_cut_by_stop_at_to_its_cut(tmp_path):
+    argv = ["--env-ids", "PandaPush-v3", "--configs", "HiER", "--seeds", "1", "2", "--total-timesteps", "5e5",
+            "--results", str(tmp_path)]
+    cut = run.grid_from_args(run.parse_args(argv + ["--extra", "--stop-at 100000"])[1])
+    assert run.Progress(cut, io.StringIO()).total == 200_000  # ETA and share of the steps the runs will make
+    assert run.Progress(run.grid_from_args(run.parse_args(argv)[1]), io.StringIO()).total == 1_000_000
+
+
 @pytest.mark.slow
 def test_progress_line_counts_runs_and_env_steps(tmp_path):
     (tmp_path / "steps.py").write_text(STEPS)

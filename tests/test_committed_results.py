@@ -156,12 +156,11 @@ def test_path_study_runs_name_their_code_commit_and_seed(study):
     config_name, env_id, script = PATH_STUDIES[study]
     paths = glob.glob(os.path.join(ROOT, "benchmarks", "results", study, "*", "*", "config.json"))
     assert {"authors", "ours"} <= {os.path.basename(os.path.dirname(os.path.dirname(p))) for p in paths}
-    labels = load_benchmark("labels")
-    run_labels = set()
+    # the label report.py scores each run under (config.json and args.json, as it reads them): one for both codes
+    study_dir = os.path.join(ROOT, "benchmarks", "results", study)
+    run_labels = set(report.load_runs([study_dir], need="config.json")[0].config)
     for path in paths:
         config, d = json.load(open(path)), os.path.dirname(path)
-        args = json.load(open(os.path.join(d, "args.json"))) if os.path.isfile(os.path.join(d, "args.json")) else {}
-        run_labels.add(labels.run_label({**config, **args}))  # report.py's label: both codes' runs side by side
         assert (config["config"], config["env_id"]) == (config_name, env_id), path
         assert isinstance(config["seed"], int), path
         rows = open(os.path.join(d, "eval.csv")).read().split()[1:]
@@ -173,7 +172,7 @@ def test_path_study_runs_name_their_code_commit_and_seed(study):
             continue
         assert config["script"] == script, path
         assert all(len(commit.split()[0]) == 40 for commit in config["commits"]), path
-        assert args["stop_at"] == 100_000, path
+        assert json.load(open(os.path.join(d, "args.json")))["stop_at"] == 100_000, path
     assert len(run_labels) == 1, run_labels
 
 

@@ -36,7 +36,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 PROFILES = ("linear", "sqrt", "quad")
-HER_STRATEGIES = ("final", "future", "episode")
+HER_STRATEGIES = ("final", "final_valid", "future", "episode")
 LAMBDA_MODES = ("fix", "predefined", "ama")
 XI_MODES = ("fix", "prioritized")
 
@@ -343,19 +343,27 @@ class Episode:
                 self.terminated[:T].copy())
 
     def her_transitions(self, strategy: str, k: int, rng: np.random.Generator,
-                        compute_reward: Callable, compute_terminated: Callable) -> tuple:
+                        compute_reward: Callable, compute_terminated: Callable,
+                        off_table: Callable | None = None) -> tuple:
         """HER (Alg. 1 line 14): k virtual transitions per real one, in step order.
 
         The new goal of step t is a next_achieved_goal of the same episode: the last
         step's ("final"), one of steps t..T-1 ("future"), or any step ("episode").
+        "final_valid" (the authors' FetchSlide rows) takes the first step whose achieved goal
+        ``off_table(achieved)`` flags (the object fell off the table), else the last step.
         ``compute_reward(achieved, goal)`` and ``compute_terminated(achieved, goal)`` are
         vectorised over rows and give the relabelled reward and terminated flag.
         """
         _check_choice("HER strategy", strategy, HER_STRATEGIES)
+        if strategy == "final_valid" and off_table is None:
+            raise ValueError("HER strategy 'final_valid' needs off_table, the test of an object off the table")
         T = self.n
         t = np.repeat(np.arange(T, dtype=np.int64), k)  # k copies of every step
         if strategy == "final":
             goal_t = np.full(len(t), T - 1, np.int64)
+        elif strategy == "final_valid":
+            off = np.asarray(off_table(self.next_achieved_goal[:T]), bool)
+            goal_t = np.full(len(t), np.argmax(off) if off.any() else T - 1, np.int64)
         elif strategy == "future":
             goal_t = rng.integers(t, T) if len(t) else t  # uniform in [t, T-1]
         else:

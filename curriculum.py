@@ -14,8 +14,8 @@ keeps beside the networks. In this order, each under a header:
    (task ranges), gymnasium-robotics Fetch (object/target ranges) and PointMaze (reset/goal cells and their
    jitter); at c = 1 the env's own code runs untouched. Then the wrapper's helpers.
 3. Env adapters: ``env_family`` / ``goal_env_functions`` -- vectorised reward and termination of a goal env,
-   as HER relabelling (``buffers.py``) needs them; ``SuccessEndsEpisode``; ``make_env``, the training
-   scripts' env.
+   as HER relabelling (``buffers.py``) needs them, and ``off_table`` for its final_valid; ``SuccessEndsEpisode``;
+   ``make_env``, the training scripts' env.
 4. The paper's mazes: ``register_paper_mazes`` -- its two PointMaze maps with the reward of Eq. 1.
 5. Helpers: the parameter check, and ``rng_state`` / ``plain`` -- what a checkpoint holds beside the
    networks: the state of every RNG the run draws from (the env's action space too), and numpy state
@@ -308,6 +308,17 @@ def env_family(env) -> str | None:
 def success_key(env) -> str:
     """The info key of success: PointMaze says "success", panda-gym and Fetch "is_success"."""
     return "success" if env_family(env) == "maze" else "is_success"
+
+
+FETCH_OFF_TABLE_Z = 0.35  # the authors' final_valid: an object below z = 0.35 fell off the table (its top: z 0.42)
+
+
+def off_table(env):
+    """The test of achieved goals off the table, (n, 3) -> bool (n,), that HER's final_valid needs: Fetch only
+    (the object's z below FETCH_OFF_TABLE_Z); None for the other families."""
+    if env_family(env) != "fetch":
+        return None
+    return lambda achieved_goal: np.asarray(achieved_goal)[:, 2] < FETCH_OFF_TABLE_Z
 
 
 def _vectorised(fn):

@@ -74,7 +74,8 @@ class Args:
 
     # HER: hindsight experience replay (Algorithm 1 line 14)
     her: bool = True  # add k relabelled (virtual) transitions per real one to B_ser at episode end
-    her_strategy: Literal["final", "future", "episode"] = "final"  # HER goal selection strategy
+    # HER goal selection strategy; final_valid (Fetch, the authors' FetchSlide runs): before the object falls off
+    her_strategy: Literal["final", "final_valid", "future", "episode"] = "final"
     her_k: int = 4  # virtual transitions per real transition (k)
     her_only_truncated: bool = True  # relabel only episodes cut by the time limit, not successes (authors' runs)
     her_min_move: float = 0.01  # relabel only if the achieved goal moved more in x-y (0: always; authors' runs)
@@ -193,7 +194,8 @@ class Actor(nn.Module):
 
 def main():
     args, ckpt = parse_args()  # with --resume, the checkpoint's configuration (the run machinery, after the loop)
-    env, eval_env, (compute_reward, compute_terminated, success_key), H, args = open_envs(args)  # H: the horizon
+    # H: the horizon; the goal env's functions: HER's relabelled reward and terminated flag, success, off the table
+    env, eval_env, (compute_reward, compute_terminated, success_key, off_table), H, args = open_envs(args)
 
     # ALGO LOGIC: the components (Algorithm 1 lines 1-5): the c schedule, B_ser, B_hier, the episode buffer E
     goal_dim, act_dim = env.observation_space["desired_goal"].shape[0], env.action_space.shape[0]
@@ -312,7 +314,7 @@ def main():
             # line 14; authors' protocol: only episodes cut by the time limit, only if the achieved goal moved
             if args.her and episode.her_eligible(truncated, args.her_only_truncated, args.her_min_move):
                 b_ser.add(*episode.her_transitions(args.her_strategy, args.her_k, rng, compute_reward,
-                                                   compute_terminated))
+                                                   compute_terminated, off_table))
             if b_hier is not None:  # lines 15-18: store E in B_hier if lambda_j < R
                 b_hier.store_episode(real, episode.ret, global_step)
             success = bool(info[success_key])
@@ -467,13 +469,16 @@ def open_envs(args):
     with the defaults that follow from the env (recorded in args.json; gamma 1 on the mazes: paper, Section V-E)."""
     try:
         env, eval_env = make_env(args), make_env(args, evaluation=True)
-        goal_functions = curriculum.goal_env_functions(env, args.success_ends_episode)
+        goal_functions = (*curriculum.goal_env_functions(env, args.success_ends_episode), curriculum.off_table(env))
     except (gym.error.Error, ValueError, TypeError) as e:
         sys.exit(f"error: cannot build --env-id {args.env_id!r} with --ise {args.ise}: {e}")
     H = env.spec.max_episode_steps  # the horizon
     if H is None:
         sys.exit(f"error: --env-id {args.env_id!r} has no time limit (max_episode_steps); HiER needs episodes")
     family = curriculum.env_family(env)
+    if args.her and args.her_strategy == "final_valid" and family != "fetch":
+        sys.exit(f"error: --her-strategy final_valid needs a Fetch env (the object off the table, z < 0.35), not "
+                 f"--env-id {args.env_id!r}; on any env: final, future, episode")
     lambda_start, lambda_end = curriculum.PREDEFINED_LAMBDA.get(family, (-float(H), -H / 5.0))  # Eq. 2's ends
     resolved = {"gamma": 1.0 if family == "maze" else 0.95, "hier_lambda_start": lambda_start,
                 "hier_lambda_end": lambda_end, "hier_ama_lambda0": -float(H), "hier_ama_lambda_max": -H / 5.0,

@@ -45,6 +45,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 PANDA = ["PandaPush-v3", "PandaSlide-v3", "PandaPickAndPlace-v3"]
 FETCH = ["FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4"]
+ENV_FLAGS = {"FetchSlide-v4": ["--her-strategy", "final_valid"]}  # the authors' FetchSlide runs (HER before a fall)
 MAZES = ["PointMaze-Wall-v3", "PointMaze-S-v3"]
 SLIDE = ["PandaSlide-v3"]
 PAPER_BUDGET = {"total_timesteps": 500_000, "eval_freq": 10_000, "eval_episodes": 100, "seeds": list(range(1, 11))}
@@ -154,7 +155,7 @@ def expand(grid, results, python=sys.executable, script_dir=ROOT, checkpoint_fre
         script = os.path.abspath(os.path.join(script_dir, script))
         stem = os.path.splitext(os.path.basename(script))[0]
         name = f"{stem}__{re.sub(r'[^A-Za-z0-9._-]', '-', env_id)}__{cfg.slug}__s{seed}"
-        cmd = [python, script, "--env-id", env_id, "--seed", str(seed), *budget, *cfg.flags]
+        cmd = [python, script, "--env-id", env_id, "--seed", str(seed), *budget, *cfg.flags, *ENV_FLAGS.get(env_id, [])]
         cmd += [*checkpoint, "--runs-dir", results, "--run-name", name, "--threads", "1", *extra]
         runs.append(Run(script, env_id, cfg, seed, name, os.path.join(results, name), tuple(cmd)))
     return runs

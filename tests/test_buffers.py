@@ -346,6 +346,25 @@ def object_path_episode(path, final):
     return ep
 
 
+def test_her_final_valid_takes_the_step_the_object_fell_off():
+    """final_valid (the authors' FetchSlide rows): the goal is the achieved goal of the first step below the table's
+    edge (z < 0.35 here), for every step and copy; with the object on the table throughout, the last step's (final)."""
+    off_table = lambda achieved: achieved[:, 2] < 0.35  # noqa: E731
+    path = [[0.0, 0, 0.42], [0.1, 0, 0.42], [0.2, 0, 0.40], [0.3, 0, 0.30]]
+    fell = object_path_episode(path, final=[0.3, 0, 0.05])  # next achieved goals: z 0.42, 0.40, 0.30, 0.05
+    obs, _, rew, _, _ = fell.her_transitions("final_valid", 2, np.random.default_rng(0), compute_reward,
+                                             compute_terminated, off_table)
+    np.testing.assert_array_equal(obs[:, OBS:], np.tile([0.3, 0, 0.30], (8, 1)).astype(np.float32))  # step 2's
+    np.testing.assert_array_equal(rew, [-1, -1, -1, -1, 0, 0, -1, -1])  # step 2 reaches it; step 3 moves on
+    on_table = object_path_episode(path[:3], final=[0.25, 0, 0.42])
+    rows = [on_table.her_transitions(strategy, 2, np.random.default_rng(0), compute_reward, compute_terminated,
+                                     off_table) for strategy in ("final_valid", "final")]
+    for a, b in zip(*rows):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="final_valid.*off_table"):
+        fell.her_transitions("final_valid", 2, np.random.default_rng(0), compute_reward, compute_terminated)
+
+
 def test_her_only_truncated_episodes():
     """Authors' protocol: an episode that terminated (a success) gets no virtual transitions."""
     ep = object_path_episode([[0, 0, 0], [0.05, 0, 0], [0.1, 0, 0]], final=[0.1, 0, 0])

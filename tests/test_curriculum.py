@@ -457,6 +457,18 @@ def test_env_family():
     assert env_family(gym.make("CartPole-v1")) is None
 
 
+def test_off_table_on_fetch_only():
+    """HER's final_valid test: a Fetch object below z = 0.35 is off the table (its top at z 0.42: where every
+    FetchSlide and FetchPush reset puts it); no other family has the test."""
+    env = make("FetchSlide-v4")
+    obs, _ = env.reset(seed=0)
+    off = curriculum.off_table(env)
+    assert obs["achieved_goal"][2] > 0.4 and not off(obs["achieved_goal"][None])[0]
+    np.testing.assert_array_equal(off(np.array([[1.0, 0.7, 0.36], [1.0, 0.7, 0.349], [1.5, 0.7, 0.0]])),
+                                  [False, True, True])
+    assert curriculum.off_table(make("PandaSlide-v3")) is None and curriculum.off_table(make("PointMaze-S-v3")) is None
+
+
 @pytest.mark.parametrize("agent", AGENTS)
 @pytest.mark.parametrize("env_id, lambda_start, H", [("PandaPush-v3", -50.0, 50), ("FetchPush-v4", -100.0, 50),
                                                      ("PointMaze-Wall-v3", -100.0, 500)])

@@ -178,6 +178,9 @@ def test_preset_contents(tmp_path):
     assert pre["table6"]["env_ids"] == ["FetchPush-v4", "FetchSlide-v4", "FetchPickAndPlace-v4"]
     assert pre["table6"]["configs"] == pre["table7"]["configs"] == ["Baseline", "Baseline [HER]", "HiER", "HiER [HER]"]
     assert pre["table7"]["env_ids"] == ["PointMaze-Wall-v3", "PointMaze-S-v3"]
+    for r in run.grid_from_args(run.parse_args(["--preset", "table6", "--results", str(tmp_path)])[1]):
+        her = r.command[r.command.index("--her-strategy") + 1] if "--her-strategy" in r.command else None
+        assert her == ("final_valid" if r.env_id == "FetchSlide-v4" else None), r.name  # the authors' FetchSlide rows
     assert pre["table9"]["scripts"] == ["td3_hier.py", "ddpg_hier.py"]
     t9 = [run.parse_config(c) for c in pre["table9"]["configs"]]  # the authors' TD3 / DDPG runs had no HER
     assert [c.label for c in t9] == ["Baseline", "HiER+"] and not any(c.her or c.per for c in t9)

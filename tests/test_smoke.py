@@ -184,6 +184,28 @@ def test_her_strategy_picks_the_goals(agent, strategy, tmp_path):
         assert any(s < t for t, s, _ in found)
 
 
+def test_her_final_valid_takes_the_goal_before_the_object_falls(agent, tmp_path):
+    """--her-strategy final_valid on FetchSlide-v4 reaches B_ser: an episode whose puck fell off the table (z < 0.35)
+    is relabelled with the puck's position at the first step below the edge, the others with the last step's."""
+    flags = ["--env-id", "FetchSlide-v4", "--her-strategy", "final_valid", "--her-k", "1", "--no-her-only-truncated",
+             "--her-min-move", "0", "--total-timesteps", "1000", "--random-steps", "1000", "--learning-starts", "1000",
+             "--eval-freq", "1000", "--seed", "3"]
+    proc, run_dir = run_script(agent, TINY + flags, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ckpt = checkpoint(run_dir)
+    b_ser, pos, fell = ckpt["parts"]["b_ser"], 0, 0
+    obs, next_obs = b_ser["obs"].numpy(), b_ser["next_obs"].numpy()
+    for _, T, _ in episodes(run_dir, ckpt["global_step"]):
+        puck = next_obs[pos : pos + T, 3:6]  # Fetch's achieved goal: the object's position
+        below = np.flatnonzero(puck[:, 2] < 0.35)
+        s = below[0] if len(below) else T - 1
+        fell += s < T - 1
+        np.testing.assert_array_equal(obs[pos + T : pos + 2 * T, -3:], np.tile(puck[s], (T, 1)))  # k = 1
+        pos += 2 * T
+    assert pos == b_ser["size"]
+    assert fell, "no puck fell off before its episode's last step: the test needs another --seed"
+
+
 def test_bf16_changes_the_updates(agent, tmp_path):
     """--bf16 (with HiER and PER): the same seed trains with other losses than fp32 from the first update on."""
     first = []

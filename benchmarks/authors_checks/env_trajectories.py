@@ -43,8 +43,10 @@ ENVS = {"panda": {"PandaPush": ("PandaPush-v3", ("PandaPush-v3", None)),
         "fetch": {"FetchPush": ("FetchPush-v4", ("FetchPush-v2", None))},
         "maze": {"PointMaze-Wall": ("PointMaze-Wall-v3", ("PointMaze_UMaze-v3", "7x7_wall")),
                  "PointMaze-S": ("PointMaze-S-v3", ("PointMaze_UMaze-v3", "7x7_S"))}}
-OUR_IDS = {name: ours for envs in ENVS.values() for name, (ours, _) in envs.items()}
-AUTHORS_TASKS = {name: theirs for envs in ENVS.values() for name, (_, theirs) in envs.items()}
+# replay checks only (replay_authors.py, replay_ours.py): FetchSlide, for the authors' HER strategy final_valid
+REPLAY_ONLY = {"FetchSlide": ("FetchSlide-v4", ("FetchSlide-v2", None))}
+OUR_IDS = {name: ours for envs in [*ENVS.values(), REPLAY_ONLY] for name, (ours, _) in envs.items()}
+AUTHORS_TASKS = {name: theirs for envs in [*ENVS.values(), REPLAY_ONLY] for name, (_, theirs) in envs.items()}
 
 
 def authors_task(task_name: str, maze: str | None):

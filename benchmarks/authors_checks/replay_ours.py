@@ -21,8 +21,9 @@ from benchmarks.authors_checks.env_trajectories import OUR_IDS
 DONE_EDGES = (0, 0.005, 0.05, 0.45, 1, 2, 5)  # bins of the authors' relabelled done values (the goal distance)
 
 
-def our_rows(name: str, episodes: list) -> tuple:
-    """Our buffer's rows for the saved episodes, a mask of the relabelled rows, and which episodes were relabelled."""
+def our_rows(name: str, episodes: list, strategy: str = "final") -> tuple:
+    """Our buffer's rows for the saved episodes (HER ``strategy``), a mask of the relabelled rows, and which episodes
+    were relabelled."""
     curriculum.register_paper_mazes()
     env = curriculum.make_env(OUR_IDS[name], 0, True)
     compute_reward, compute_terminated, _ = curriculum.goal_env_functions(env, True)
@@ -39,7 +40,8 @@ def our_rows(name: str, episodes: list) -> tuple:
         virtual += [False] * len(steps)
         relabelled.append(episode.her_eligible(steps[-1]["trunc"], True, 0.01))
         if relabelled[-1]:
-            buf.add(*episode.her_transitions("final", 4, rng, compute_reward, compute_terminated))
+            buf.add(*episode.her_transitions(strategy, 4, rng, compute_reward, compute_terminated,
+                                             curriculum.off_table(env)))
             virtual += [True] * 4 * len(steps)
     n = len(buf)
     rows = {key: getattr(buf, key)[:n] for key in ("obs", "act", "rew", "next_obs", "term")}
@@ -60,9 +62,10 @@ def compare(path: str) -> None:
     with open(path, "rb") as f:
         theirs = pickle.load(f)
     name = theirs.get("env", "PandaPush")  # files saved before replay_authors.py took ENV held PandaPush
-    ours, virtual, relabelled = our_rows(name, theirs["episodes"])
+    strategy = theirs.get("strategy", "final")  # files saved before FetchSlide: final
+    ours, virtual, relabelled = our_rows(name, theirs["episodes"], strategy)
     successes = sum(bool(e[-1]["term"]) for e in theirs["episodes"])
-    print(f"{name}: the authors' {theirs.get('task', 'PandaPush-v3')} (their task env and HER) against our "
+    print(f"{name}: the authors' {theirs.get('task', 'PandaPush-v3')} (their task env and HER {strategy}) against our "
           f"{OUR_IDS[name]}'s rules")
     line = f"  {len(relabelled)} episodes, {successes} successes; relabelled: ours {sum(relabelled)}"
     if "relabelled" in theirs:
@@ -76,6 +79,10 @@ def compare(path: str) -> None:
     same = [key for key in ours if np.array_equal(ours[key], theirs[key])]
     print(f"  rows: {n} in both ({(~virtual).sum()} real, {virtual.sum()} relabelled); "
           f"identical: {', '.join(same) or 'none'}")
+    if strategy != "final":  # how many relabelled rows the strategy moves off final's goal
+        moved = (our_rows(name, theirs["episodes"], "final")[0]["obs"] != ours["obs"]).any(axis=1)
+        print(f"  {strategy} against final: {moved.sum()} of {virtual.sum()} relabelled rows "
+              f"({moved.sum() / max(virtual.sum(), 1):.1%}) get another goal (the object fell off the table)")
     done = theirs["term"].astype(np.float64)
     for label, mask in (("real", ~virtual), ("relabelled", virtual)):
         r_diff = mask & (ours["rew"] != theirs["rew"])

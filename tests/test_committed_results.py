@@ -176,7 +176,7 @@ def test_path_study_runs_name_their_code_commit_and_seed(study):
     assert len(run_labels) == 1, run_labels
 
 
-FINISHED_PATH_STUDIES = ["fidelity-td3-push-hierplus"]  # a study joins when docs/fidelity.md gives its verdict
+FINISHED_PATH_STUDIES = ["fidelity-td3-push-hierplus", "fidelity-fetch-push-hier"]  # verdict in docs/fidelity.md
 
 
 @pytest.mark.parametrize("study", FINISHED_PATH_STUDIES)

@@ -188,8 +188,8 @@ def test_her_final_valid_takes_the_goal_before_the_object_falls(agent, tmp_path)
     """--her-strategy final_valid on FetchSlide-v4 reaches B_ser: an episode whose puck fell off the table (z < 0.35)
     is relabelled with the puck's position at the first step below the edge, the others with the last step's."""
     flags = ["--env-id", "FetchSlide-v4", "--her-strategy", "final_valid", "--her-k", "1", "--no-her-only-truncated",
-             "--her-min-move", "0", "--total-timesteps", "1000", "--random-steps", "1000", "--learning-starts", "1000",
-             "--eval-freq", "1000", "--seed", "3"]
+             "--her-min-move", "0", "--total-timesteps", "6000", "--random-steps", "6000", "--learning-starts", "6000",
+             "--eval-freq", "6000", "--seed", "3"]  # 120 episodes of random actions: a few pucks fall off
     proc, run_dir = run_script(agent, TINY + flags, tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     ckpt = checkpoint(run_dir)

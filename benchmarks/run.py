@@ -147,8 +147,7 @@ def expand(grid, results, python=sys.executable, script_dir=ROOT, checkpoint_fre
         if parsed.setdefault(cfg.slug, cfg) != cfg:
             raise ValueError(f"configs {parsed[cfg.slug].label!r} and {cfg.label!r} have the same slug")
     results, runs = os.path.abspath(results), []
-    budget = ["--total-timesteps", str(grid["total_timesteps"]), "--eval-freq", str(grid["eval_freq"])]
-    budget += ["--eval-episodes", str(grid["eval_episodes"])]
+    budget = [x for k in list(PAPER_BUDGET)[:3] for x in ("--" + k.replace("_", "-"), str(grid[k]))]  # steps, evals
     checkpoint = ["--checkpoint-freq", str(checkpoint_freq)] if checkpoint_freq is not None else []
     axes = [dict.fromkeys(grid[k]) for k in ("seeds", "scripts", "env_ids")] + [parsed.values()]
     for seed, script, env_id, cfg in itertools.product(*axes):

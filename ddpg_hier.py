@@ -457,9 +457,9 @@ def open_envs(args):
     if H is None:
         sys.exit(f"error: --env-id {args.env_id!r} has no time limit (max_episode_steps); HiER needs episodes")
     family = curriculum.env_family(env)
-    if args.her and args.her_strategy == "final_valid" and family != "fetch":
-        sys.exit(f"error: --her-strategy final_valid needs a Fetch env (the object off the table, z < 0.35), not "
-                 f"--env-id {args.env_id!r}; on any env: final, future, episode")
+    if args.her and args.her_strategy == "final_valid" and goal_functions[3] is None:  # no off-table test
+        sys.exit(f"error: --her-strategy final_valid needs a Fetch env (the object off the table, z < "
+                 f"{curriculum.FETCH_OFF_TABLE_Z}), not --env-id {args.env_id!r}; on any env: final, future, episode")
     lambda_start, lambda_end = curriculum.PREDEFINED_LAMBDA.get(family, (-float(H), -H / 5.0))  # Eq. 2's ends
     resolved = {"gamma": 1.0 if family == "maze" else 0.95, "hier_lambda_start": lambda_start,
                 "hier_lambda_end": lambda_end, "hier_ama_lambda0": -float(H), "hier_ama_lambda_max": -H / 5.0,

@@ -176,12 +176,14 @@ def test_path_study_runs_name_their_code_commit_and_seed(study):
     assert len(run_labels) == 1, run_labels
 
 
-FINISHED_PATH_STUDIES = ["fidelity-td3-push-hierplus", "fidelity-fetch-push-hier"]  # verdict in docs/fidelity.md
+# verdict in docs/fidelity.md; the arms whose 4 runs are in (a diagnostic arm of ours joins when its 4th run is)
+FINISHED_PATH_STUDIES = {"fidelity-td3-push-hierplus": ("authors", "ours"),
+                         "fidelity-fetch-push-hier": ("authors", "ours")}
 
 
 @pytest.mark.parametrize("study", FINISHED_PATH_STUDIES)
 def test_finished_path_study_has_four_runs_with_scalars_per_arm(study):
-    for arm in ("authors", "ours"):
+    for arm in FINISHED_PATH_STUDIES[study]:
         runs = glob.glob(os.path.join(ROOT, "benchmarks", "results", study, arm, "*", "eval.csv"))
         assert len(runs) >= 4, (study, arm, runs)
         assert all(os.path.isfile(os.path.join(os.path.dirname(r), "scalars.csv")) for r in runs), (study, arm)

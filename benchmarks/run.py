@@ -102,8 +102,9 @@ class Run:
         return os.path.join(self.run_dir, "checkpoint.pt")
 
     def state(self):
-        """'done' (summary.json), 'elsewhere' (another process holds its lock), 'resume' (checkpoint.pt) or 'fresh'."""
-        if os.path.exists(os.path.join(self.run_dir, "summary.json")):
+        """'done' (summary.json at its last step: a later --stop-at goes on), 'elsewhere', 'resume' or 'fresh'."""
+        summary = os.path.join(self.run_dir, "summary.json")
+        if os.path.exists(summary) and read_json(summary).get("global_step", total_steps(self)) >= total_steps(self):
             return "done"
         if lock_holder(self.run_dir):
             return "elsewhere"
@@ -407,7 +408,7 @@ def total_steps(run):  # a --stop-at in --extra ends the run there, before its s
 
 def steps_done(run):
     """Env steps a run has done: all when it finished, else the last global_step= its stdout.log printed."""
-    if os.path.exists(os.path.join(run.run_dir, "summary.json")):
+    if run.state() == "done":
         return total_steps(run)
     steps = []
     with contextlib.suppress(OSError), open(os.path.join(run.run_dir, "stdout.log"), "rb") as f:
@@ -539,8 +540,7 @@ def parse_args(argv=None):
     p.add_argument("--ray", metavar="ADDRESS", help="run on a Ray cluster: auto, host:port, or local (a Ray here)")
     p.add_argument("--ray-retries", type=int, help="tries again of a run whose Ray worker or node died (default 3)")
     p.add_argument("--progress-every", type=float, default=60.0, help="seconds between progress lines (not a tty)")
-    p.add_argument("--export", metavar="DEST", help="copy the runs' eval.csv, args.json, config.json, summary.json "
-                   "into DEST/<run name>/ with machine-free paths, and run nothing")
+    p.add_argument("--export", metavar="DEST", help=f"copy {', '.join(EXPORTED)} to DEST/<run>/ (paths machine-free)")
     args = p.parse_args(argv)
     if args.list_presets:
         return p, args
@@ -658,7 +658,7 @@ def export(runs, results, script_dir, dest):
                 with open(tmp, "w") as f:
                     json.dump(machine_free(data, results, dest), f, indent=2, allow_nan=False)
             os.replace(tmp, os.path.join(dest, run.name, name))
-        state = "finished" if os.path.exists(os.path.join(run.run_dir, "summary.json")) else "under way"
+        state = "finished" if run.state() == "done" else "under way"
         print(f"exported {run.name}: last evaluation at global_step {step}, {state}")
     print(f"{len(exported)} of {len(runs)} runs exported to {dest}")
 
@@ -679,7 +679,7 @@ def main(argv=None):
     for run in runs:  # a run folder made with another command (budget, --extra) than this one
         old = read_json(os.path.join(run.run_dir, "config.json")).get("command")
         if old is not None and run_flags(old) != run_flags(run.command):
-            why = "its state is used as it is: use another --results folder for another budget"
+            why = "its state is used as it is (a later --stop-at goes on); another budget needs another --results"
             print(f"warning: {run.name} was set up with another command (see its config.json); {why}", file=sys.stderr)
     todo = [run for run in runs if states[run] in ("resume", "fresh")]
     if args.print_commands:  # reads the run folders and writes nothing: each command prepares its run itself

@@ -339,6 +339,23 @@ def test_skip_resume_fresh_states(tmp_path, capsys):
     assert not os.path.exists(untouched.run_dir)
 
 
+def test_a_run_cut_by_stop_at_goes_on_with_a_later_stop_at(tmp_path):
+    """summary.json at global_step 1000 is done for --stop-at 1000 and resumes its last checkpoint for --stop-at 2000
+    (the PointMaze side by side: runs stopped at 1e5 went on to 2e5)."""
+    argv = ["--env-ids", "PandaPush-v3", "--configs", "Baseline", "--seeds", "1", "--results", str(tmp_path)]
+    cut = run.grid_from_args(run.parse_args(argv + ["--extra", "--stop-at 1000"])[1])[0]
+    os.makedirs(cut.run_dir)
+    open(os.path.join(cut.run_dir, "checkpoint.pt"), "w").close()
+    with open(os.path.join(cut.run_dir, "summary.json"), "w") as f:
+        json.dump({"global_step": 1000, "best_success_rate": 0.5}, f)
+    later = run.grid_from_args(run.parse_args(argv + ["--extra", "--stop-at 2000"])[1])[0]
+    assert (cut.state(), later.state()) == ("done", "resume")
+    assert (run.steps_done(cut), run.steps_done(later)) == (1000, 0)  # no stdout.log yet: nothing of the 2nd part
+    assert later.argv("resume")[-2:] == ["--resume", cut.checkpoint]
+    full = run.grid_from_args(run.parse_args(argv)[1])[0]  # the schedules' 5e5 steps
+    assert full.state() == "resume"
+
+
 FAKE = textwrap.dedent("""
     import json, os, sys, time
     argv = sys.argv[1:]

@@ -144,16 +144,17 @@ def test_study_runs_name_their_code_seed_and_patch():
 
 
 # the side by side studies of the paths other than SAC on panda-gym (docs/fidelity.md, its first table): each
-# arm's runs to 1e5 steps with the T = 5e5 schedules, every one naming its code, commit and seed
-PATH_STUDIES = {"fidelity-td3-push-hierplus": ("HiER+", "PandaPush-v3", "td3_hier.py"),
-                "fidelity-fetch-push-hier": ("HiER [HER]", "FetchPush-v4", "sac_hier.py"),
-                "fidelity-maze-s-hier": ("HiER [HER]", "PointMaze-S-v3", "sac_hier.py")}
+# arm's runs to the study's cut (1e5 steps; 2e5 where a run of the authors' stayed below 0.1 at 1e5) with the T = 5e5
+# schedules, every one naming its code, commit and seed
+PATH_STUDIES = {"fidelity-td3-push-hierplus": ("HiER+", "PandaPush-v3", "td3_hier.py", 100_000),
+                "fidelity-fetch-push-hier": ("HiER [HER]", "FetchPush-v4", "sac_hier.py", 100_000),
+                "fidelity-maze-s-hier": ("HiER [HER]", "PointMaze-S-v3", "sac_hier.py", 200_000)}
 
 
 @pytest.mark.parametrize("study", [s for s in PATH_STUDIES if os.path.isdir(os.path.join(ROOT, "benchmarks",
                                                                                       "results", s))])
 def test_path_study_runs_name_their_code_commit_and_seed(study):
-    config_name, env_id, script = PATH_STUDIES[study]
+    config_name, env_id, script, cut = PATH_STUDIES[study]
     paths = glob.glob(os.path.join(ROOT, "benchmarks", "results", study, "*", "*", "config.json"))
     assert {"authors", "ours"} <= {os.path.basename(os.path.dirname(os.path.dirname(p))) for p in paths}
     # the label report.py scores each run under (config.json and args.json, as it reads them): one for both codes
@@ -165,14 +166,15 @@ def test_path_study_runs_name_their_code_commit_and_seed(study):
         assert isinstance(config["seed"], int), path
         rows = open(os.path.join(d, "eval.csv")).read().split()[1:]
         steps = [int(line.split(",")[0]) for line in rows]
-        assert steps == list(range(10_000, 100_001, 10_000)), path  # every evaluation, to the cut at 1e5
+        assert steps[-1] in (100_000, cut) and steps == list(range(10_000, steps[-1] + 1, 10_000)), path  # each
+        # evaluation, to the cut (a study that went on to 2e5 holds the runs not yet extended at 1e5)
         assert all(0.0 <= float(line.split(",")[1]) <= 1.0 for line in rows), path
         if os.path.basename(os.path.dirname(d)) == "authors":
             assert "493a387" in config["code"] and os.path.isfile(os.path.join(d, "config.yaml")), path
             continue
         assert config["script"] == script, path
         assert all(len(commit.split()[0]) == 40 for commit in config["commits"]), path
-        assert json.load(open(os.path.join(d, "args.json")))["stop_at"] == 100_000, path
+        assert json.load(open(os.path.join(d, "args.json")))["stop_at"] == steps[-1], path
     assert len(run_labels) == 1, run_labels
 
 
@@ -186,6 +188,7 @@ def test_finished_path_study_has_four_runs_with_scalars_per_arm(study):
     for arm in FINISHED_PATH_STUDIES[study]:
         runs = glob.glob(os.path.join(ROOT, "benchmarks", "results", study, arm, "*", "eval.csv"))
         assert len(runs) >= 4, (study, arm, runs)
+        assert all(open(r).read().split()[-1].startswith(f"{PATH_STUDIES[study][3]},") for r in runs), (study, arm)
         assert all(os.path.isfile(os.path.join(os.path.dirname(r), "scalars.csv")) for r in runs), (study, arm)
     assert f"<!-- {study}:start -->" in open(os.path.join(ROOT, "docs", "fidelity.md")).read()
 

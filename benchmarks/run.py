@@ -101,10 +101,14 @@ class Run:
     def checkpoint(self):
         return os.path.join(self.run_dir, "checkpoint.pt")
 
-    def state(self):
-        """'done' (summary.json at its last step: a later --stop-at goes on), 'elsewhere', 'resume' or 'fresh'."""
+    def finished(self):
+        """summary.json at this command's last step: a run cut by an earlier --stop-at goes on with a later one."""
         summary = os.path.join(self.run_dir, "summary.json")
-        if os.path.exists(summary) and read_json(summary).get("global_step", total_steps(self)) >= total_steps(self):
+        return os.path.exists(summary) and read_json(summary).get("global_step", total_steps(self)) >= total_steps(self)
+
+    def state(self):
+        """'done' (finished), 'elsewhere' (another process holds its lock), 'resume' (checkpoint.pt) or 'fresh'."""
+        if self.finished():
             return "done"
         if lock_holder(self.run_dir):
             return "elsewhere"
@@ -408,7 +412,7 @@ def total_steps(run):  # a --stop-at in --extra ends the run there, before its s
 
 def steps_done(run):
     """Env steps a run has done: all when it finished, else the last global_step= its stdout.log printed."""
-    if run.state() == "done":
+    if run.finished():
         return total_steps(run)
     steps = []
     with contextlib.suppress(OSError), open(os.path.join(run.run_dir, "stdout.log"), "rb") as f:
@@ -476,16 +480,15 @@ def run_pool(runs, backend, term_timeout=120.0, out=None, progress_every=60.0):
                 if kind == "unseen":
                     raise Unseen(value)
                 k += 1
-                summary = os.path.join(run.run_dir, "summary.json")
                 if kind == "elsewhere":
                     elsewhere.append(run)
                     progress.say(f"[{k}/{len(runs)}] skip   {run.name} (running elsewhere: pid {value})")
-                elif kind == "exit" and value == 0 and os.path.exists(summary):
-                    best = read_json(summary).get("best_success_rate")
+                elif kind == "exit" and value == 0 and run.finished():
+                    best = read_json(os.path.join(run.run_dir, "summary.json")).get("best_success_rate")
                     extra = f", best success {best:.2f}" if isinstance(best, (int, float)) else ""
                     progress.say(f"[{k}/{len(runs)}] done   {run.name} ({time.time() - t0:.0f} s{extra})")
                 else:
-                    why = f"exit code {value}" if value != 0 else "exit code 0 but no summary.json"
+                    why = f"exit code {value}" if value != 0 else "exit code 0 but no summary.json at its last step"
                     why = value if kind == "error" else why
                     failed.append((run, why))
                     progress.say(f"[{k}/{len(runs)}] FAILED {run.name} ({why})")
@@ -658,7 +661,7 @@ def export(runs, results, script_dir, dest):
                 with open(tmp, "w") as f:
                     json.dump(machine_free(data, results, dest), f, indent=2, allow_nan=False)
             os.replace(tmp, os.path.join(dest, run.name, name))
-        state = "finished" if run.state() == "done" else "under way"
+        state = "finished" if run.finished() else "under way"
         print(f"exported {run.name}: last evaluation at global_step {step}, {state}")
     print(f"{len(exported)} of {len(runs)} runs exported to {dest}")
 

@@ -174,13 +174,18 @@ def test_path_study_runs_name_their_code_commit_and_seed(study):
             continue
         assert config["script"] == script, path
         assert all(len(commit.split()[0]) == 40 for commit in config["commits"]), path
-        assert json.load(open(os.path.join(d, "args.json")))["stop_at"] == steps[-1], path
+        # the command that made it stops at its last row; args.json keeps the first start's --stop-at (a cut run
+        # goes on with a later one)
+        command = config["command"]
+        assert int(command[command.index("--stop-at") + 1]) == steps[-1], path
+        assert json.load(open(os.path.join(d, "args.json")))["stop_at"] in (100_000, steps[-1]), path
     assert len(run_labels) == 1, run_labels
 
 
 # verdict in docs/fidelity.md; the arms whose 4 runs are in (a diagnostic arm of ours joins when its 4th run is)
 FINISHED_PATH_STUDIES = {"fidelity-td3-push-hierplus": ("authors", "ours"),
-                         "fidelity-fetch-push-hier": ("authors", "ours")}
+                         "fidelity-fetch-push-hier": ("authors", "ours"),
+                         "fidelity-maze-s-hier": ("authors", "ours")}
 
 
 @pytest.mark.parametrize("study", FINISHED_PATH_STUDIES)

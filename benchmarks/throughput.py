@@ -291,14 +291,17 @@ def main(argv=None):
     a = p.parse_args(given)
     a.out = a.out or os.path.join(ROOT, "benchmarks", "results", "throughput_sharing.json" if a.sharing else
                                   "throughput.json")
+    shown = {a.authors_config: f"<authors' code>/{os.path.basename(a.authors_config or '')}",
+             a.authors_python: "<venv>/bin/python"}  # no path of this machine in the JSON
+    head = {"date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"), "machine": machine(),
+            "command": " ".join(["python", "benchmarks/throughput.py", *map(shown.get, given, given)])}
+    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     if a.sharing:
         per_scenario, targets = sharing(a.settings, a.scenarios, a.window, a.rounds)
-        result = {"date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-                  "command": " ".join(["python", "benchmarks/throughput.py", *given]), "machine": machine(),
-                  "config": {"env_id": ENV_ID, "flags": "--hier --ise self-paced", "window_s": a.window,
-                             "rounds": a.rounds, "stagger_s": STAGGER_S,
-                             "settings": {k: SHARING[k] for k in a.settings},
-                             "scenarios": {k: SCENARIOS[k] for k in a.scenarios}},
+        result = {**head, "config": {"env_id": ENV_ID, "flags": "--hier --ise self-paced", "window_s": a.window,
+                                     "rounds": a.rounds, "stagger_s": STAGGER_S,
+                                     "settings": {k: SHARING[k] for k in a.settings},
+                                     "scenarios": {k: SCENARIOS[k] for k in a.scenarios}},
                   "steps_per_s": per_scenario, "targets": targets}
         with open(a.out, "w") as f:
             json.dump(result, f, indent=2, allow_nan=False)
@@ -320,20 +323,14 @@ def main(argv=None):
     median = {m: {n: statistics.median(v) for n, v in by_name.items()} for m, by_name in sps.items()}
     share = {m: {n: median[m][n] / bound[m]["steps_per_s"] if n in SAC_FP32 else None for n in names}
              for m in a.modes}  # TD3, DDPG and bf16 do other products: no share
-    shown = {a.authors_config: f"<authors' code>/{os.path.basename(a.authors_config or '')}",
-             a.authors_python: "<venv>/bin/python"}  # no path of this machine in the JSON
     result = {
-        "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-        "command": " ".join(["python", "benchmarks/throughput.py", *map(shown.get, given, given)]),
-        "machine": machine(),
-        "config": {"env_id": ENV_ID, "flags": "--hier --ise self-paced", "steps": steps, "rounds": repeats,
+        **head, "config": {"env_id": ENV_ID, "flags": "--hier --ise self-paced", "steps": steps, "rounds": repeats,
                    "modes": {m: dict(zip(("runs_at_once", "threads_each"), MODES[m])) for m in a.modes}},
         "floor": bound,
         "steps_per_s": {m: {n: {"median": median[m][n], "runs": v} for n, v in sps[m].items()} for m in a.modes},
         "share_of_floor": share,
         "vs_sb3": {m: {n: median[m][n] / median[m]["sb3"] for n in names} for m in a.modes} if "sb3" in names else {},
     }
-    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump(result, f, indent=2, allow_nan=False)
     print("\n| program | " + " | ".join(f"{m}: steps/s (share of floor, x SB3)" for m in a.modes) + " |")

@@ -184,7 +184,7 @@ def test_path_study_runs_name_their_code_commit_and_seed(study):
 
 # verdict in docs/fidelity.md; the arms whose 4 runs are in (a diagnostic arm of ours joins when its 4th run is)
 FINISHED_PATH_STUDIES = {"fidelity-td3-push-hierplus": ("authors", "ours"),
-                         "fidelity-fetch-push-hier": ("authors", "ours"),
+                         "fidelity-fetch-push-hier": ("authors", "ours", "ours-before"),
                          "fidelity-maze-s-hier": ("authors", "ours")}
 
 
